@@ -1,0 +1,104 @@
+"""The discrete-time time-optimal control law.
+
+Commands are held for one control period T, so the optimum is a sequence of period-end speeds:
+each period the speed may rise by at most `up` = a*T or fall by at most `down` = b*T (or what the
+speed loop can do in T, whichever is less). Each period we pick the *largest* end speed from
+which braking at `down` per period still stops exactly at the goal: the greedy choice is optimal
+for this monotone problem, and solving it exactly (rather than testing a continuous stopping
+distance, as the course's seed did) is what makes the car stop on the goal without braking early.
+
+The stop position of a choice v1 is f(v1) = d(v0 -> v1) + B(v1), where d is the distance of the
+period itself under the speed loop and B the discrete braking distance,
+B(v) = T (n v - down n (n + 1) / 2) + n x(down) + x(r), n = floor(v / down), r = v - n down,
+with x the braking excess of the loop (see `SpeedLoop.braking_excess`). f is continuous and
+increasing, so one bisection finds the exact root.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from f110nav.core.limits import MotionLimits
+from f110nav.core.speed_loop import SpeedLoop
+
+_ROOT_STEPS = 64
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """What the law needs, fixed for a given limits / speed loop / period (compute once)."""
+
+    period: float  # s
+    up: float  # largest speed rise per period [m/s]
+    down: float  # largest speed fall per period [m/s]
+    max_speed: float  # m/s
+    full_step_excess: float  # braking excess x(down) [m]
+    loop: SpeedLoop
+
+    @classmethod
+    def build(cls, limits: MotionLimits, loop: SpeedLoop, period: float) -> StepPlan:
+        reach = loop.max_change(period)
+        up = min(limits.max_accel * period, reach)
+        down = min(limits.max_decel * period, reach)
+        max_speed = min(limits.max_speed, loop.max_command)
+        return cls(period, up, down, max_speed, loop.braking_excess(down, period), loop)
+
+    def braking_displacement(self, speed: float) -> float:
+        """Signed distance [m] covered braking from `speed` to rest, `down` per period."""
+        v = abs(speed)
+        if v == 0.0:
+            return 0.0
+        n = math.floor(v / self.down)
+        r = max(v - n * self.down, 0.0)
+        total = self.period * (n * v - self.down * n * (n + 1) / 2.0)
+        total += n * self.full_step_excess + self.loop.braking_excess(r, self.period)
+        return math.copysign(total, speed)
+
+    def period_distance(self, v0: float, v1: float) -> float:
+        """Distance [m] of one period whose speed goes from v0 to v1 under the speed loop."""
+        u = self.loop.command_for(v0, v1, self.period)
+        return self.loop.propagate(v0, u, self.period)[1]
+
+    def reachable(self, v0: float) -> tuple[float, float]:
+        """Lowest and highest period-end speeds [m/s] allowed from v0."""
+        hi = _rise(v0, self.up, self.down)
+        lo = -_rise(-v0, self.up, self.down)
+        hi = max(min(hi, self.max_speed), lo)
+        lo = min(max(lo, -self.max_speed), hi)
+        return lo, hi
+
+    def stop_position(self, v0: float, v1: float) -> float:
+        """Where the car stops [m from now] if this period ends at v1 and then brakes hard."""
+        return self.period_distance(v0, v1) + self.braking_displacement(v1)
+
+    def target_speed(self, remaining: float, v0: float, *, snap: float = 0.0) -> float:
+        """Period-end speed [m/s] that reaches `remaining` [m] in minimum time from speed v0.
+
+        `snap` [m]: if stopping within this period lands within snap of the goal, stop (exact 0).
+        """
+        lo, hi = self.reachable(v0)
+        if lo <= 0.0 <= hi and abs(self.stop_position(v0, 0.0) - remaining) <= snap:
+            return 0.0
+        if self.stop_position(v0, hi) <= remaining:
+            return hi
+        if self.stop_position(v0, lo) >= remaining:
+            return lo
+        for _ in range(_ROOT_STEPS):
+            mid = 0.5 * (lo + hi)
+            if self.stop_position(v0, mid) <= remaining:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo <= 1e-13:
+                break
+        return lo
+
+
+def _rise(v0: float, up: float, down: float) -> float:
+    """Highest speed after one period from v0: brake toward 0 at `down`, then speed up at `up`."""
+    if v0 >= 0.0:
+        return v0 + up
+    if v0 + down <= 0.0:
+        return v0 + down
+    return (1.0 + v0 / down) * up

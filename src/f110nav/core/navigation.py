@@ -1,0 +1,302 @@
+"""Navigation: the callback API around the control law (odometry in, drive command out).
+
+No clock and no I/O: time enters only through odometry `stamp` and `run(now=...)`, so the same
+object runs deterministically in the simulator, on ROS and on replayed logs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+from typing import Protocol
+
+from f110nav.core.arc import ArcTracker
+from f110nav.core.control_law import StepPlan
+from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
+from f110nav.core.prediction import CommandHistory, predict
+from f110nav.core.speed_loop import RateLimited, SpeedLoop
+from f110nav.errors import ConfigError, require_number, require_range
+
+log = logging.getLogger("f110nav.navigation")
+
+#: Longest goal accepted [m]; longer ones are a unit mistake for a 1/10-scale car.
+MAX_GOAL_DISTANCE_M = 10_000.0
+#: Long enough for any speed loop to settle [s] (time constants are at most 10 s).
+_FOREVER_S = 100.0
+
+
+class Phase(str, Enum):
+    """What the controller is doing this cycle."""
+
+    IDLE = "idle"  # no goal
+    NO_ODOMETRY = "no_odometry"  # nothing received yet: safe stop
+    STALE = "stale"  # odometry older than the timeout: safe stop
+    ACCELERATE = "accelerate"
+    CRUISE = "cruise"
+    BRAKE = "brake"
+    SETTLE = "settle"  # at rest at the goal, waiting for odometry to confirm
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class DriveCommand:
+    """What to send to the car now: velocity [m/s] (signed) and curvature [1/m] (+ = left)."""
+
+    velocity: float
+    curvature: float
+
+
+@dataclass(frozen=True)
+class NavStatus:
+    """The controller's view after the last `run` (for status topics, logs and plots)."""
+
+    phase: Phase
+    reason: str
+    goal: float  # m along the arc
+    curvature: float  # 1/m
+    measured_position: float  # m along the arc at the last odometry
+    predicted_position: float  # m, when the new command takes effect
+    predicted_speed: float  # m/s, when the new command takes effect
+    distance_to_go: float  # m, goal - predicted_position
+    target_speed: float  # m/s, planned speed at the end of this period
+    done: bool
+    rejected_odometry: int  # messages refused so far
+
+
+@dataclass(frozen=True)
+class _Odometry:
+    x: float
+    y: float
+    theta: float
+    speed: float  # m/s along the body x axis
+    stamp: float  # s
+
+
+class Navigation:
+    """Drive a commanded distance along a constant-curvature arc in minimum time, and stop there.
+
+    limits: motion limits; latency: sensor and actuation dead times; control_rate [Hz]: how
+    often `run` is called. speed_loop: how the car's speed follows a command (default: the UT
+    AUTOmata simulator, rate-limited at 9 m/s^2). tolerance [m]: stop error below which the
+    controller is done. odom_timeout [s]: odometry older than this makes it command 0.
+    rest_speed [m/s]: speeds below this count as standing still. rearm_distance [m]: once done,
+    a displacement beyond this (the car was pushed) re-engages the controller.
+    """
+
+    def __init__(
+        self,
+        limits: MotionLimits,
+        latency: Latency | None = None,
+        control_rate: float = 20.0,
+        *,
+        speed_loop: SpeedLoop | None = None,
+        tolerance: float = 0.001,
+        odom_timeout: float = 0.25,
+        rest_speed: float = 0.01,
+        rearm_distance: float = 0.02,
+    ) -> None:
+        if not isinstance(limits, MotionLimits):
+            raise ConfigError("limits", "a MotionLimits", limits)
+        latency = Latency() if latency is None else latency
+        if not isinstance(latency, Latency):
+            raise ConfigError("latency", "a Latency", latency)
+        loop = RateLimited(9.0) if speed_loop is None else speed_loop
+        if not isinstance(loop, SpeedLoop):
+            raise ConfigError("speed_loop", "a SpeedLoop (Ideal, RateLimited or FirstOrder)", loop)
+        self.limits = limits
+        self.latency = latency
+        self.control_rate = validate_control_rate(control_rate)
+        self.speed_loop = loop
+        self.tolerance = require_range("tolerance", tolerance, low=0.0, high=1.0, low_open=True, unit="m")
+        self.odom_timeout = require_range("odom_timeout", odom_timeout, low=0.0, high=10.0, low_open=True, unit="s")
+        self.rest_speed = require_range("rest_speed", rest_speed, low=0.0, high=1.0, unit="m/s")
+        self.rearm_distance = require_range(
+            "rearm_distance", rearm_distance, low=self.tolerance, high=math.inf, unit="m"
+        )
+        self.period = 1.0 / self.control_rate
+        self._plan = StepPlan.build(limits, loop, self.period)
+        self._history = CommandHistory(horizon=2.0 + latency.total + self.odom_timeout)
+        self._odom: _Odometry | None = None
+        self._tracker: ArcTracker | None = None
+        self._measured = 0.0  # m along the arc at the last odometry
+        self._goal: float | None = None
+        self._curvature = 0.0
+        self._done = False
+        self._rejected = 0
+        self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
+
+    # -- inputs ---------------------------------------------------------------------------
+    def set_goal(self, distance: float, curvature: float = 0.0) -> None:
+        """Drive `distance` [m] (signed; < 0 backwards) along an arc of `curvature` [1/m].
+
+        Travel is measured from the latest odometry pose (or the first one, if none arrived
+        yet). Calling it while driving replaces the goal (a carrot).
+        """
+        goal = require_range("distance", distance, low=-MAX_GOAL_DISTANCE_M, high=MAX_GOAL_DISTANCE_M, unit="m")
+        k_max = self.limits.max_curvature
+        kappa = require_range("curvature", curvature, low=-k_max, high=k_max, unit="1/m")
+        self._goal = goal
+        self._curvature = kappa
+        self._done = False
+        self._tracker = None
+        self._measured = 0.0
+        if self._odom is not None:
+            self._anchor(self._odom)
+
+    def update_odometry(
+        self,
+        loc: Sequence[float],
+        angle: float,
+        vel: Sequence[float],
+        ang_vel: float,
+        stamp: float,
+    ) -> bool:
+        """Take one odometry message; return False (and log why) if it was rejected.
+
+        loc [m] and angle [rad]: pose in the odometry frame; vel [m/s]: body-frame velocity;
+        ang_vel [rad/s]; stamp [s]: the message's time stamp.
+        """
+        try:
+            x, y = (float(c) for c in loc)
+            vx = float(vel[0])
+            values = (x, y, float(angle), vx, float(vel[1]), float(ang_vel), float(stamp))
+        except (TypeError, ValueError, IndexError):
+            return self._reject("malformed odometry (loc and vel need two numbers)")
+        if not all(math.isfinite(v) for v in values):
+            return self._reject(f"non-finite odometry at stamp {stamp!r}")
+        if self._odom is not None and values[-1] <= self._odom.stamp:
+            kind = "duplicated" if values[-1] == self._odom.stamp else "out-of-order"
+            return self._reject(f"{kind} odometry stamp {values[-1]:.6f} s (last {self._odom.stamp:.6f} s)")
+        odom = _Odometry(x, y, values[2], vx, values[-1])
+        self._odom = odom
+        if self._goal is not None and self._tracker is None:
+            self._anchor(odom)
+        if self._tracker is not None:
+            self._measured = self._tracker.progress(x, y)
+        return True
+
+    # -- outputs --------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        """True once the car is at rest within `tolerance` of the goal."""
+        return self._done
+
+    @property
+    def status(self) -> NavStatus:
+        return self._status
+
+    def run(self, now: float) -> DriveCommand:
+        """The command to send at time `now` [s]; call it once per control period."""
+        now = require_number("now", now, unit="s")
+        odom = self._odom
+        if odom is None:
+            return self._hold(now, Phase.NO_ODOMETRY, "no odometry received yet")
+        age = now - odom.stamp
+        if age > self.odom_timeout:
+            return self._hold(now, Phase.STALE, f"odometry is {age:.3f} s old (timeout {self.odom_timeout:g} s)")
+        if self._goal is None:
+            return self._hold(now, Phase.IDLE, "no goal")
+        goal = self._goal
+        measured_at = odom.stamp - self.latency.sensor
+        position, speed = predict(
+            position=self._measured,
+            speed=odom.speed,
+            measured_at=measured_at,
+            until=now + self.latency.actuation,
+            history=self._history,
+            loop=self.speed_loop,
+        )
+        to_go = goal - position
+        measured_error = goal - self._measured
+        if self._done and abs(measured_error) > self.rearm_distance:
+            self._done = False
+        if not self._done:
+            at_rest = abs(odom.speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
+            self._done = at_rest and abs(measured_error) <= self.tolerance
+        if self._done:
+            return self._hold(now, Phase.DONE, "at rest at the goal", position, speed)
+        if abs(to_go) <= self.tolerance and self._quiet(speed):
+            return self._hold(now, Phase.SETTLE, "stopped at the goal, waiting for odometry", position, speed)
+        target = self._plan.target_speed(to_go, speed, snap=0.1 * self.tolerance)
+        velocity = self.speed_loop.command_for(speed, target, self.period)
+        if not math.isfinite(velocity):  # defensive: never let a non-finite value reach the car
+            return self._hold(now, Phase.STALE, "internal error: non-finite command", position, speed)
+        phase = _phase(speed, target)
+        return self._send(now, velocity, phase, "", position, speed, target)
+
+    # -- internals ------------------------------------------------------------------------
+    def _quiet(self, speed: float) -> bool:
+        """Is `speed` so slow that commanding 0 now moves the car less than 1 % of tolerance?
+
+        Both what one more period would cover and what a lagging loop rolls on must be tiny;
+        otherwise the control law finishes the stop (exactly, and within the limits).
+        """
+        negligible = 0.01 * self.tolerance
+        if abs(speed) * self.period > negligible:
+            return False
+        return abs(self.speed_loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= negligible
+
+    def _anchor(self, odom: _Odometry) -> None:
+        self._tracker = ArcTracker(odom.x, odom.y, odom.theta, self._curvature)
+        self._measured = 0.0
+
+    def _reject(self, why: str) -> bool:
+        self._rejected += 1
+        log.warning("rejected %s", why)
+        return False
+
+    def _hold(
+        self, now: float, phase: Phase, reason: str, position: float | None = None, speed: float = 0.0
+    ) -> DriveCommand:
+        predicted = self._measured if position is None else position
+        return self._send(now, 0.0, phase, reason, predicted, speed, 0.0)
+
+    def _send(
+        self, now: float, velocity: float, phase: Phase, reason: str, position: float, speed: float, target: float
+    ) -> DriveCommand:
+        self._history.record(now + self.latency.actuation, velocity)
+        goal = 0.0 if self._goal is None else self._goal
+        self._status = NavStatus(
+            phase=phase,
+            reason=reason,
+            goal=goal,
+            curvature=self._curvature,
+            measured_position=self._measured,
+            predicted_position=position,
+            predicted_speed=speed,
+            distance_to_go=goal - position,
+            target_speed=target,
+            done=self._done,
+            rejected_odometry=self._rejected,
+        )
+        return DriveCommand(velocity=velocity, curvature=self._curvature)
+
+
+def _phase(speed: float, target: float) -> Phase:
+    eps = 1e-9
+    if target * speed < 0.0 or abs(target) < abs(speed) - eps:
+        return Phase.BRAKE
+    if abs(target) > abs(speed) + eps:
+        return Phase.ACCELERATE
+    return Phase.CRUISE
+
+
+class Controller(Protocol):
+    """What the simulator, the ROS node and the benchmarks drive: Navigation and the baselines."""
+
+    def set_goal(self, distance: float, curvature: float = 0.0) -> None: ...
+
+    def update_odometry(
+        self, loc: Sequence[float], angle: float, vel: Sequence[float], ang_vel: float, stamp: float
+    ) -> bool: ...
+
+    def run(self, now: float) -> DriveCommand: ...
+
+    @property
+    def done(self) -> bool: ...
+
+    @property
+    def status(self) -> NavStatus: ...

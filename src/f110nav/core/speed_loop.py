@@ -1,0 +1,272 @@
+"""How a car's speed follows a velocity command (its speed loop), in closed form.
+
+The controller predicts through commands in flight and picks the command that makes the car's
+*actual* speed follow the time-optimal profile; the simulator moves the car with the very same
+equations. Every model is one state (the speed v [m/s]) driven by a piecewise-constant command
+u [m/s], and answers three questions exactly:
+
+- `propagate(v, u, dt)`: speed after dt and distance covered meanwhile;
+- `command_for(v0, v1, dt)`: the command that takes the speed from v0 to v1 in dt;
+- `max_change(dt)`: the largest speed change the loop can make in dt.
+
+All models are odd-symmetric (v -> -v, u -> -u), so reversing needs no special case.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from f110nav.errors import require_range
+
+_BISECTION_STEPS = 80
+
+
+class SpeedLoop(ABC):
+    """A speed-loop model; subclasses are frozen dataclasses with a `max_command` [m/s]."""
+
+    max_command: float
+
+    @property
+    @abstractmethod
+    def kind(self) -> str:
+        """The model's name as used in car profiles."""
+
+    @abstractmethod
+    def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
+        """Speed [m/s] after `dt` [s] under command `u` [m/s], and distance [m] covered."""
+
+    @abstractmethod
+    def max_change(self, dt: float) -> float:
+        """Largest |speed change| [m/s] reachable in `dt` [s] when commanded hard."""
+
+    def command_for(self, v0: float, v1: float, dt: float) -> float:
+        """Command [m/s] that moves the speed from v0 to v1 in dt (nearest reachable)."""
+        return self._clamp(self._bisect_command(v0, v1, dt))
+
+    def braking_excess(self, dv: float, dt: float) -> float:
+        """Distance [m] covered, beyond v_end*dt, while braking by dv toward zero in dt.
+
+        The shape of a braking step does not depend on the absolute speed (as long as it does
+        not cross zero), which makes the discrete stopping distance a closed-form sum.
+        """
+        if dv <= 0.0:
+            return 0.0
+        return self.propagate(dv, self.command_for(dv, 0.0, dt), dt)[1]
+
+    def to_dict(self) -> dict[str, float | str]:
+        """Profile form (TOML / JSON) of the model."""
+        fields = {k: v for k, v in vars(self).items() if not math.isinf(v)}
+        return {"model": self.kind, **fields}
+
+    def _clamp(self, u: float) -> float:
+        return max(-self.max_command, min(self.max_command, u))
+
+    def _bisect_command(self, v0: float, v1: float, dt: float) -> float:
+        # v_end(u) is continuous and non-decreasing in u for every model, so bisection works.
+        span = abs(v1 - v0) + 1.0
+        lo, hi = min(v0, v1) - span, max(v0, v1) + span
+        while self.propagate(v0, lo, dt)[0] > v1 and hi - lo < 1e6:
+            lo -= 4.0 * (hi - lo)
+        while self.propagate(v0, hi, dt)[0] < v1 and hi - lo < 1e6:
+            hi += 4.0 * (hi - lo)
+        for _ in range(_BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            if self.propagate(v0, mid, dt)[0] < v1:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+
+def _validate_max_command(model: SpeedLoop) -> None:
+    if not (isinstance(model.max_command, float) and math.isinf(model.max_command)):
+        value = require_range("speed_loop.max_command", model.max_command, low=0.0, low_open=True, unit="m/s")
+        object.__setattr__(model, "max_command", value)
+
+
+@dataclass(frozen=True)
+class Ideal(SpeedLoop):
+    """The speed equals the command as soon as it takes effect (no lag)."""
+
+    max_command: float = math.inf
+
+    def __post_init__(self) -> None:
+        _validate_max_command(self)
+
+    @property
+    def kind(self) -> str:
+        return "ideal"
+
+    def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
+        if dt <= 0.0:
+            return v, 0.0
+        u = self._clamp(u)
+        return u, u * dt
+
+    def command_for(self, v0: float, v1: float, dt: float) -> float:
+        return self._clamp(v1)
+
+    def max_change(self, dt: float) -> float:
+        return math.inf
+
+    def braking_excess(self, dv: float, dt: float) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class RateLimited(SpeedLoop):
+    """The speed slews toward the command at most `accel` [m/s^2] (the UT AUTOmata simulator: 9)."""
+
+    accel: float = 9.0
+    max_command: float = math.inf
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "accel", require_range("speed_loop.accel", self.accel, low=0.0, low_open=True, unit="m/s^2")
+        )
+        _validate_max_command(self)
+
+    @property
+    def kind(self) -> str:
+        return "rate_limited"
+
+    def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
+        if dt <= 0.0:
+            return v, 0.0
+        u = self._clamp(u)
+        gap = u - v
+        ramp = abs(gap) / self.accel
+        if ramp >= dt:
+            v_end = v + math.copysign(self.accel * dt, gap)
+            return v_end, 0.5 * (v + v_end) * dt
+        return u, 0.5 * (v + u) * ramp + u * (dt - ramp)
+
+    def command_for(self, v0: float, v1: float, dt: float) -> float:
+        return self._clamp(v1)
+
+    def max_change(self, dt: float) -> float:
+        return self.accel * dt
+
+    def braking_excess(self, dv: float, dt: float) -> float:
+        dv = min(max(dv, 0.0), self.accel * dt)
+        return dv * dv / (2.0 * self.accel)
+
+
+@dataclass(frozen=True)
+class FirstOrder(SpeedLoop):
+    """First-order lag with rate saturation: dv/dt = clip((u - v) / tau, -saturation, saturation).
+
+    tau_up [s] applies while |v| grows (speeding up), tau_down [s] while it shrinks (braking);
+    ESC speed loops and proportional speed controllers behave so. saturation [m/s^2].
+    """
+
+    tau_up: float = 0.1
+    tau_down: float = 0.1
+    saturation: float = 10.0
+    max_command: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ("tau_up", "tau_down"):
+            object.__setattr__(
+                self, name, require_range(f"speed_loop.{name}", getattr(self, name), low=0.0, high=10.0, low_open=True, unit="s")
+            )
+        object.__setattr__(
+            self,
+            "saturation",
+            require_range("speed_loop.saturation", self.saturation, low=0.0, low_open=True, unit="m/s^2"),
+        )
+        _validate_max_command(self)
+
+    @property
+    def kind(self) -> str:
+        return "first_order"
+
+    def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
+        u = self._clamp(u)
+        left = dt
+        dist = 0.0
+        sat = self.saturation
+        # At most: saturated slew, exponential, zero crossing, then both again in reverse.
+        for _ in range(8):
+            if left <= 0.0:
+                break
+            gap = u - v
+            if gap == 0.0:
+                dist += v * left
+                left = 0.0
+                break
+            speeding_up = v == 0.0 or (gap > 0.0) == (v > 0.0)
+            tau = self.tau_up if speeding_up else self.tau_down
+            crosses_zero = not speeding_up and u * v < 0.0
+            if abs(gap) > sat * tau * (1.0 + 1e-12):
+                seg = min(left, (abs(gap) - sat * tau) / sat)
+                hit_zero = crosses_zero and abs(v) / sat <= seg
+                if hit_zero:
+                    seg = abs(v) / sat
+                v_new = 0.0 if hit_zero else v + math.copysign(sat * seg, gap)
+                dist += 0.5 * (v + v_new) * seg
+            else:
+                seg = left
+                hit_zero = False
+                if crosses_zero:
+                    t_zero = tau * math.log((v - u) / -u)
+                    if t_zero <= seg:
+                        seg, hit_zero = t_zero, True
+                decay = math.exp(-seg / tau)
+                v_new = 0.0 if hit_zero else u + (v - u) * decay
+                dist += u * seg + (v - u) * tau * (1.0 - decay)
+            v = v_new
+            left -= seg
+        if left > 0.0:  # only reachable through floating-point corner cases: finish on the lag
+            tau = self.tau_up
+            decay = math.exp(-left / tau)
+            dist += u * left + (v - u) * tau * (1.0 - decay)
+            v = u + (v - u) * decay
+        return v, dist
+
+    def command_for(self, v0: float, v1: float, dt: float) -> float:
+        # Closed form while unsaturated and not crossing zero: v1 = u + (v0 - u) e^(-dt/tau).
+        same_side = v0 == 0.0 or v1 == 0.0 or (v0 > 0.0) == (v1 > 0.0)
+        if same_side and dt > 0.0:
+            speeding_up = abs(v1) > abs(v0)
+            tau = self.tau_up if speeding_up else self.tau_down
+            decay = math.exp(-dt / tau)
+            u = (v1 - v0 * decay) / (1.0 - decay)
+            if abs(u - v0) <= self.saturation * tau and abs(u) <= self.max_command:
+                return u
+        return super().command_for(v0, v1, dt)
+
+    def max_change(self, dt: float) -> float:
+        return self.saturation * dt
+
+    def braking_excess(self, dv: float, dt: float) -> float:
+        if dv <= 0.0:
+            return 0.0
+        tau = self.tau_down
+        decay = math.exp(-dt / tau)
+        if dv / (1.0 - decay) <= self.saturation * tau:
+            # integral of the normalised exponential step: tau - dt e^(-dt/tau) / (1 - e^(-dt/tau))
+            return dv * (tau - dt * decay / (1.0 - decay))
+        return super().braking_excess(dv, dt)
+
+
+def speed_loop_from_dict(data: dict[str, object], *, where: str = "speed_loop") -> SpeedLoop:
+    """Build a model from its profile form, e.g. {"model": "first_order", "tau_up": 0.12, ...}."""
+    from f110nav.errors import ConfigError
+
+    kinds: dict[str, type[SpeedLoop]] = {"ideal": Ideal, "rate_limited": RateLimited, "first_order": FirstOrder}
+    kind = data.get("model")
+    if kind not in kinds:
+        raise ConfigError(f"{where}.model", "one of " + ", ".join(kinds), kind)
+    cls = kinds[str(kind)]
+    allowed = set(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+    params = {k: v for k, v in data.items() if k != "model"}
+    for key in params:
+        if key not in allowed:
+            raise ConfigError(f"{where}.{key}", f"one of the {kind} keys: " + ", ".join(sorted(allowed)), key)
+    try:
+        return cls(**params)
+    except ConfigError as error:
+        raise ConfigError(error.field.replace("speed_loop", where, 1), error.allowed, error.value) from None

@@ -1,0 +1,60 @@
+"""Errors that name the offending field and the range it must lie in.
+
+Every edge (CLI, ROS parameter callback, TOML loader) turns these into one line for a person,
+so the message must be complete on its own.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class ConfigError(ValueError):
+    """A value outside its allowed range; `field` and `allowed` say which and where."""
+
+    def __init__(self, field: str, allowed: str, value: object) -> None:
+        self.field = field
+        self.allowed = allowed
+        self.value = value
+        super().__init__(f"{field} must be {allowed}, got {value!r}")
+
+
+def require_number(field: str, value: object, *, unit: str = "") -> float:
+    """Return `value` as a finite float or raise ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(field, f"a finite number{_unit(unit)}", value)
+    number = float(value)
+    if not math.isfinite(number):
+        raise ConfigError(field, f"a finite number{_unit(unit)}", value)
+    return number
+
+
+def require_range(
+    field: str,
+    value: object,
+    *,
+    low: float,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+) -> float:
+    """Return `value` as a float inside [low, high] (ends open as asked) or raise ConfigError."""
+    left = "(" if low_open else "["
+    right = ")" if high_open or math.isinf(high) else "]"
+    high_text = "inf" if math.isinf(high) else f"{high:g}"
+    allowed = f"a finite number in {left}{low:g}, {high_text}{right}{_unit(unit)}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(field, allowed, value)
+    number = float(value)
+    if not math.isfinite(number):
+        raise ConfigError(field, allowed, value)
+    too_low = number <= low if low_open else number < low
+    too_high = number >= high if high_open else number > high
+    if too_low or too_high:
+        raise ConfigError(field, allowed, value)
+    return number
+
+
+def _unit(unit: str) -> str:
+    return f" {unit}" if unit else ""

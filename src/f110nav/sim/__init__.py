@@ -1,0 +1,18 @@
+"""The embedded car simulator (pure Python + numpy) and the closed loop around a controller."""
+
+from f110nav.sim.car import CarModel, CarSimulator, OdometryErrors, OdometryMsg
+from f110nav.sim.closed_loop import DriveResult, run_drive
+from f110nav.sim.presets import car_from_dict, car_to_toml, load_car, preset_names
+
+__all__ = [
+    "CarModel",
+    "CarSimulator",
+    "DriveResult",
+    "OdometryErrors",
+    "OdometryMsg",
+    "car_from_dict",
+    "car_to_toml",
+    "load_car",
+    "preset_names",
+    "run_drive",
+]

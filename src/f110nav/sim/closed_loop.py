@@ -1,0 +1,206 @@
+"""The closed loop: a controller driving the embedded car, and what the drive measured.
+
+The controller runs at its control rate on the simulator's clock; odometry reaches it when the
+car delivers it (after sensor latency) and its commands reach the car one actuation latency
+later. Before the goal the car stands for a moment so that odometry is flowing when the goal
+arrives at t = 0, as on a real car.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from f110nav.core.limits import MotionLimits
+from f110nav.core.navigation import Controller
+from f110nav.core.profile import optimal_time
+from f110nav.sim.car import CarModel, CarSimulator
+
+#: Below this true speed [m/s] the car counts as at rest (0.1 mm/s).
+REST_SPEED_MPS = 1e-4
+#: Relative slack on the acceleration limits when checking a drive (the issue's 1 %).
+LIMIT_SLACK = 0.01
+
+
+@dataclass
+class ControlTrace:
+    """What the controller did at each control tick."""
+
+    t: list[float] = field(default_factory=list)
+    velocity: list[float] = field(default_factory=list)  # m/s commanded
+    measured: list[float] = field(default_factory=list)  # m, controller's odometry progress
+    predicted: list[float] = field(default_factory=list)  # m at effect time
+    predicted_speed: list[float] = field(default_factory=list)  # m/s at effect time
+    phase: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class DriveResult:
+    """The numbers of one drive (SI units; times from the goal at t = 0)."""
+
+    distance: float
+    curvature: float
+    final_error_m: float  # goal minus true travel
+    odometry_error_m: float  # goal minus the controller's odometry progress
+    time_s: float  # when the car came to rest for good
+    optimal_time_s: float  # T* from the limits
+    max_speed_mps: float
+    max_accel_mps2: float  # peak speed rise over one control period / period
+    max_decel_mps2: float
+    violations: tuple[str, ...]
+    completed: bool  # the controller reported done before the time limit
+    control_period_s: float
+    dead_time_s: float  # true sensor + actuation latency
+    t: NDArray[np.float64]
+    speed: NDArray[np.float64]
+    travel: NDArray[np.float64]
+    control: ControlTrace
+
+    @property
+    def excess_time_s(self) -> float:
+        return self.time_s - self.optimal_time_s
+
+    def summary(self) -> dict[str, object]:
+        """The JSON-able numbers."""
+        return {
+            "distance_m": self.distance,
+            "curvature_per_m": self.curvature,
+            "final_error_m": self.final_error_m,
+            "odometry_error_m": self.odometry_error_m,
+            "time_s": self.time_s,
+            "optimal_time_s": self.optimal_time_s,
+            "excess_time_s": self.excess_time_s,
+            "dead_time_s": self.dead_time_s,
+            "control_period_s": self.control_period_s,
+            "max_speed_mps": self.max_speed_mps,
+            "max_accel_mps2": self.max_accel_mps2,
+            "max_decel_mps2": self.max_decel_mps2,
+            "violations": list(self.violations),
+            "completed": self.completed,
+        }
+
+
+def run_drive(
+    controller: Controller,
+    car: CarModel,
+    *,
+    distance: float,
+    limits: MotionLimits,
+    control_rate: float,
+    curvature: float = 0.0,
+    seed: int = 0,
+    max_time: float | None = None,
+    hold: float = 0.5,
+) -> DriveResult:
+    """Drive `distance` [m] along `curvature` [1/m] with `controller` on `car`; measure it.
+
+    `limits` are the ones the drive is judged by (T*, violations); `hold` [s] is how long the
+    car must stay put after the controller says done, to show that nothing creeps.
+    """
+    period = 1.0 / control_rate
+    t_star = optimal_time(distance, limits)
+    warmup_ticks = math.ceil((car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
+    sim = CarSimulator(car, seed=seed, start_time=-warmup_ticks * period)
+    limit = max_time if max_time is not None else 2.0 * t_star + car.latency.total + 5.0
+    trace = ControlTrace()
+    done_at: float | None = None
+    k = -warmup_ticks
+    while True:
+        now = k * period
+        sim.advance_to(now)
+        if k == 0:
+            controller.set_goal(distance, curvature)
+        for msg in sim.take_odometry(now):
+            controller.update_odometry(**msg.kwargs())
+        command = controller.run(now=now)
+        sim.send(command, now)
+        if k >= 0:
+            status = controller.status
+            trace.t.append(now)
+            trace.velocity.append(command.velocity)
+            trace.measured.append(status.measured_position)
+            trace.predicted.append(status.predicted_position)
+            trace.predicted_speed.append(status.predicted_speed)
+            trace.phase.append(status.phase.value)
+            if controller.done and done_at is None:
+                done_at = now
+            elif not controller.done:
+                done_at = None
+        if (done_at is not None and now - done_at >= hold) or now >= limit:
+            break
+        k += 1
+    return _measure(sim, trace, distance, curvature, limits, period, t_star, completed=done_at is not None)
+
+
+def _measure(
+    sim: CarSimulator,
+    control: ControlTrace,
+    distance: float,
+    curvature: float,
+    limits: MotionLimits,
+    period: float,
+    t_star: float,
+    *,
+    completed: bool,
+) -> DriveResult:
+    t_all = np.asarray(sim.trace.t)
+    start = int(np.searchsorted(t_all, -1e-9))
+    t = t_all[start:]
+    speed = np.asarray(sim.trace.speed)[start:]
+    travel = np.asarray(sim.trace.travel)[start:] - sim.trace.travel[start]
+    moving = np.flatnonzero(np.abs(speed) > REST_SPEED_MPS)
+    time_s = float(t[moving[-1] + 1]) if moving.size and moving[-1] + 1 < t.size else (float(t[-1]) if moving.size else 0.0)
+    peak_speed, peak_accel, peak_decel, violations = _check_limits(speed, sim.car.step, period, limits)
+    odometry_error = distance - control.measured[-1] if control.measured else distance
+    return DriveResult(
+        distance=distance,
+        curvature=curvature,
+        final_error_m=float(distance - travel[-1]),
+        odometry_error_m=float(odometry_error),
+        time_s=time_s,
+        optimal_time_s=t_star,
+        max_speed_mps=peak_speed,
+        max_accel_mps2=peak_accel,
+        max_decel_mps2=peak_decel,
+        violations=tuple(violations),
+        completed=completed,
+        control_period_s=period,
+        dead_time_s=sim.car.latency.total,
+        t=t,
+        speed=speed,
+        travel=travel,
+        control=control,
+    )
+
+
+def _check_limits(
+    speed: NDArray[np.float64], step: float, period: float, limits: MotionLimits
+) -> tuple[float, float, float, list[str]]:
+    """Peak |speed|, and peak rise / fall of |speed| over any window of one control period."""
+    peak_speed = float(np.max(np.abs(speed))) if speed.size else 0.0
+    violations = []
+    if peak_speed > limits.max_speed * (1 + 1e-9) + 1e-9:
+        violations.append(f"speed {peak_speed:.4f} m/s > max_speed {limits.max_speed:g}")
+    lag = max(1, round(period / step))
+    if speed.size <= lag:
+        return peak_speed, 0.0, 0.0, violations
+    v0, v1 = speed[:-lag], speed[lag:]
+    window = lag * step
+    same_side = v0 * v1 >= 0.0
+    change = (np.abs(v1) - np.abs(v0))[same_side]
+    peak_accel = float(max(change.max(initial=0.0), 0.0) / window)
+    peak_decel = float(max(-change.min(initial=0.0), 0.0) / window)
+    slack = 1.0 + LIMIT_SLACK
+    if peak_accel > limits.max_accel * slack:
+        violations.append(f"accel {peak_accel:.3f} m/s^2 > max_accel {limits.max_accel:g}")
+    if peak_decel > limits.max_decel * slack:
+        violations.append(f"decel {peak_decel:.3f} m/s^2 > max_decel {limits.max_decel:g}")
+    # A window through zero both brakes and speeds up: its time must fit both at the limits.
+    crossing = ~same_side
+    need = np.abs(v0[crossing]) / limits.max_decel + np.abs(v1[crossing]) / limits.max_accel
+    if need.size and float(need.max()) > window * slack:
+        violations.append(f"reversal faster than the limits allow ({float(need.max()):.3f} s > {window:.3f} s)")
+    return peak_speed, peak_accel, peak_decel, violations

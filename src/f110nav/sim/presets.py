@@ -1,0 +1,109 @@
+"""Car profiles as TOML files: the shipped presets and any user file of the same shape.
+
+A profile has the sections [car], [speed_loop], [latency] and [odometry]; every key is
+optional and defaults to the UT AUTOmata simulator. `drive`, the ROS nodes and `Navigation`
+(through `navigation_for`) load the same files, and identification writes them.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from f110nav.core.limits import Latency
+from f110nav.core.speed_loop import RateLimited, speed_loop_from_dict
+from f110nav.errors import ConfigError
+from f110nav.sim.car import CarModel, OdometryErrors
+
+_SECTIONS = {
+    "car": {"max_speed", "max_curvature", "command_timeout", "step", "odom_rate"},
+    "latency": {"sensor", "actuation"},
+    "odometry": {"position_noise", "heading_noise", "speed_noise", "scale_error"},
+}
+
+
+def preset_names() -> list[str]:
+    """Names of the shipped presets."""
+    folder = resources.files("f110nav.sim") / "presets"
+    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_car(name_or_path: str | Path) -> CarModel:
+    """A shipped preset by name (e.g. "real-car") or a profile file path ending in .toml."""
+    text, where = _read(str(name_or_path))
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(where, "valid TOML", str(error)) from None
+    return car_from_dict(data, where=where)
+
+
+def car_from_dict(data: dict[str, Any], *, where: str = "profile") -> CarModel:
+    """Build a CarModel from a parsed profile; unknown keys are errors, not silently dropped."""
+    known = {"name", "description", "speed_loop", *_SECTIONS}
+    for key in data:
+        if key not in known:
+            raise ConfigError(f"{where}: {key}", "one of the sections " + ", ".join(sorted(known)), key)
+    sections: dict[str, dict[str, Any]] = {}
+    for section, keys in _SECTIONS.items():
+        values = data.get(section, {})
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}: [{section}]", "a table", values)
+        for key in values:
+            if key not in keys:
+                raise ConfigError(f"{where}: {section}.{key}", "one of " + ", ".join(sorted(keys)), key)
+        sections[section] = values
+    loop_data = data.get("speed_loop", {"model": "rate_limited"})
+    if not isinstance(loop_data, dict):
+        raise ConfigError(f"{where}: [speed_loop]", "a table", loop_data)
+    try:
+        loop = speed_loop_from_dict(loop_data) if loop_data else RateLimited(9.0)
+        return CarModel(
+            name=str(data.get("name", where)),
+            speed_loop=loop,
+            latency=Latency(**sections["latency"]),
+            odometry=OdometryErrors(**sections["odometry"]),
+            **sections["car"],
+        )
+    except ConfigError as error:
+        raise ConfigError(f"{where}: {error.field}", error.allowed, error.value) from None
+
+
+def car_to_toml(car: CarModel, *, description: str = "") -> str:
+    """The profile file for `car` (what `load_car` reads back)."""
+    lines = [f'name = "{car.name}"']
+    if description:
+        lines.append(f'description = "{description}"')
+    lines += [
+        "",
+        "[car]",
+        f"max_speed = {car.max_speed!r}",
+        f"max_curvature = {car.max_curvature!r}",
+        f"command_timeout = {car.command_timeout!r}",
+        f"step = {car.step!r}",
+        f"odom_rate = {car.odom_rate!r}",
+        "",
+        "[speed_loop]",
+    ]
+    for key, value in car.speed_loop.to_dict().items():
+        lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
+    lines += ["", "[latency]", f"sensor = {car.latency.sensor!r}", f"actuation = {car.latency.actuation!r}", "", "[odometry]"]
+    for key in ("position_noise", "heading_noise", "speed_noise", "scale_error"):
+        lines.append(f"{key} = {getattr(car.odometry, key)!r}")
+    return "\n".join(lines) + "\n"
+
+
+def _read(name_or_path: str) -> tuple[str, str]:
+    if name_or_path.endswith(".toml") or "/" in name_or_path:
+        path = Path(name_or_path)
+        try:
+            return path.read_text(encoding="utf-8"), str(path)
+        except OSError as error:
+            raise ConfigError(f"car profile {path}", "a readable .toml file", error.strerror) from None
+    folder = resources.files("f110nav.sim") / "presets"
+    preset = folder / f"{name_or_path}.toml"
+    if not preset.is_file():
+        raise ConfigError("car", "a preset (" + ", ".join(preset_names()) + ") or a .toml file", name_or_path)
+    return preset.read_text(encoding="utf-8"), name_or_path
