@@ -21,12 +21,7 @@ class ConfigError(ValueError):
 
 def require_number(field: str, value: object, *, unit: str = "") -> float:
     """Return `value` as a finite float or raise ConfigError."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(field, f"a finite number{_unit(unit)}", value)
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(field, f"a finite number{_unit(unit)}", value)
-    return number
+    return require_range(field, value, low=-math.inf, unit=unit)
 
 
 def require_range(
@@ -40,10 +35,9 @@ def require_range(
     unit: str = "",
 ) -> float:
     """Return `value` as a float inside [low, high] (ends open as asked) or raise ConfigError."""
-    left = "(" if low_open else "["
+    left = "(" if low_open or math.isinf(low) else "["
     right = ")" if high_open or math.isinf(high) else "]"
-    high_text = "inf" if math.isinf(high) else f"{high:g}"
-    allowed = f"a finite number in {left}{low:g}, {high_text}{right}{_unit(unit)}"
+    allowed = f"a finite number in {left}{low:g}, {high:g}{right}{_unit(unit)}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(field, allowed, value)
     number = float(value)

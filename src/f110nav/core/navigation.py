@@ -10,7 +10,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol
 
 from f110nav.core.arc import ArcTracker
@@ -28,7 +28,7 @@ MAX_GOAL_DISTANCE_M = 10_000.0
 _FOREVER_S = 100.0
 
 
-class Phase(str, Enum):
+class Phase(StrEnum):
     """What the controller is doing this cycle."""
 
     IDLE = "idle"  # no goal
@@ -73,6 +73,14 @@ class _Odometry:
     theta: float
     speed: float  # m/s along the body x axis
     stamp: float  # s
+
+
+def validate_goal(distance: object, curvature: object, limits: MotionLimits) -> tuple[float, float]:
+    """The goal as floats, or ConfigError naming `distance` or `curvature` and the range."""
+    goal = require_range("distance", distance, low=-MAX_GOAL_DISTANCE_M, high=MAX_GOAL_DISTANCE_M, unit="m")
+    k_max = limits.max_curvature
+    kappa = require_range("curvature", curvature, low=-k_max, high=k_max, unit="1/m")
+    return goal, kappa
 
 
 class Navigation:
@@ -135,9 +143,7 @@ class Navigation:
         Travel is measured from the latest odometry pose (or the first one, if none arrived
         yet). Calling it while driving replaces the goal (a carrot).
         """
-        goal = require_range("distance", distance, low=-MAX_GOAL_DISTANCE_M, high=MAX_GOAL_DISTANCE_M, unit="m")
-        k_max = self.limits.max_curvature
-        kappa = require_range("curvature", curvature, low=-k_max, high=k_max, unit="1/m")
+        goal, kappa = validate_goal(distance, curvature, self.limits)
         self._goal = goal
         self._curvature = kappa
         self._done = False

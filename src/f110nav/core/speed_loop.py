@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any, cast
 
 from f110nav.errors import require_range
 
@@ -59,6 +61,11 @@ class SpeedLoop(ABC):
         """Profile form (TOML / JSON) of the model."""
         fields = {k: v for k, v in vars(self).items() if not math.isinf(v)}
         return {"model": self.kind, **fields}
+
+    def with_max_command(self, max_command: float) -> SpeedLoop:
+        """The same loop with the car's command clamp [m/s]."""
+        updated: SpeedLoop = replace(cast(Any, self), max_command=max_command)
+        return updated
 
     def _clamp(self, u: float) -> float:
         return max(-self.max_command, min(self.max_command, u))
@@ -170,7 +177,9 @@ class FirstOrder(SpeedLoop):
     def __post_init__(self) -> None:
         for name in ("tau_up", "tau_down"):
             object.__setattr__(
-                self, name, require_range(f"speed_loop.{name}", getattr(self, name), low=0.0, high=10.0, low_open=True, unit="s")
+                self,
+                name,
+                require_range(f"speed_loop.{name}", getattr(self, name), low=0.0, high=10.0, low_open=True, unit="s"),
             )
         object.__setattr__(
             self,
@@ -252,7 +261,7 @@ class FirstOrder(SpeedLoop):
         return super().braking_excess(dv, dt)
 
 
-def speed_loop_from_dict(data: dict[str, object], *, where: str = "speed_loop") -> SpeedLoop:
+def speed_loop_from_dict(data: Mapping[str, object], *, where: str = "speed_loop") -> SpeedLoop:
     """Build a model from its profile form, e.g. {"model": "first_order", "tau_up": 0.12, ...}."""
     from f110nav.errors import ConfigError
 

@@ -1,7 +1,7 @@
 """The embedded car simulator (pure Python + numpy) and the closed loop around a controller."""
 
 from f110nav.sim.car import CarModel, CarSimulator, OdometryErrors, OdometryMsg
-from f110nav.sim.closed_loop import DriveResult, run_drive
+from f110nav.sim.closed_loop import DriveResult, acceptance_failures, run_drive
 from f110nav.sim.presets import car_from_dict, car_to_toml, load_car, preset_names
 
 __all__ = [
@@ -10,6 +10,7 @@ __all__ = [
     "DriveResult",
     "OdometryErrors",
     "OdometryMsg",
+    "acceptance_failures",
     "car_from_dict",
     "car_to_toml",
     "load_car",

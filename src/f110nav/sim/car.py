@@ -45,8 +45,12 @@ class OdometryErrors:
 
     def __post_init__(self) -> None:
         for name, high, unit in (("position_noise", 1.0, "m"), ("heading_noise", 1.0, "rad"), ("speed_noise", 1.0, "")):
-            object.__setattr__(self, name, require_range(f"odometry.{name}", getattr(self, name), low=0.0, high=high, unit=unit))
-        object.__setattr__(self, "scale_error", require_range("odometry.scale_error", self.scale_error, low=-0.5, high=0.5))
+            object.__setattr__(
+                self, name, require_range(f"odometry.{name}", getattr(self, name), low=0.0, high=high, unit=unit)
+            )
+        object.__setattr__(
+            self, "scale_error", require_range("odometry.scale_error", self.scale_error, low=-0.5, high=0.5)
+        )
 
 
 @dataclass(frozen=True)
@@ -64,12 +68,18 @@ class CarModel:
     odometry: OdometryErrors = field(default_factory=OdometryErrors)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "max_speed", require_range("car.max_speed", self.max_speed, low=0.0, low_open=True, unit="m/s"))
         object.__setattr__(
-            self, "max_curvature", require_range("car.max_curvature", self.max_curvature, low=0.0, low_open=True, unit="1/m")
+            self, "max_speed", require_range("car.max_speed", self.max_speed, low=0.0, low_open=True, unit="m/s")
         )
         object.__setattr__(
-            self, "command_timeout", require_range("car.command_timeout", self.command_timeout, low=0.0, low_open=True, unit="s")
+            self,
+            "max_curvature",
+            require_range("car.max_curvature", self.max_curvature, low=0.0, low_open=True, unit="1/m"),
+        )
+        object.__setattr__(
+            self,
+            "command_timeout",
+            require_range("car.command_timeout", self.command_timeout, low=0.0, low_open=True, unit="s"),
         )
         object.__setattr__(self, "step", require_range("car.step", self.step, low=1e-4, high=0.1, unit="s"))
         rate = require_range("car.odom_rate", self.odom_rate, low=0.0, high=1.0 / self.step, low_open=True, unit="Hz")
@@ -80,7 +90,7 @@ class CarModel:
 
     def controller_speed_loop(self) -> SpeedLoop:
         """The speed loop as a controller should model it: with the car's command clamp."""
-        return replace(self.speed_loop, max_command=self.max_speed)
+        return self.speed_loop.with_max_command(self.max_speed)
 
     def with_changes(self, **changes: Any) -> CarModel:
         return replace(self, **changes)
@@ -120,7 +130,8 @@ class CarSimulator:
         self.car = car
         self._rng = np.random.default_rng(seed)
         self._t0 = start_time
-        self._k = 0
+        self._t = start_time
+        self._k = 0  # internal steps done
         self._odom_every = round(1.0 / (car.odom_rate * car.step))
         self._x = self._y = self._theta = 0.0  # world pose
         self._v = 0.0
@@ -140,7 +151,7 @@ class CarSimulator:
 
     @property
     def time(self) -> float:
-        return self._t0 + self._k * self.car.step
+        return self._t
 
     @property
     def speed(self) -> float:
@@ -165,9 +176,28 @@ class CarSimulator:
         self._pending.append((arrival, command.velocity, command.curvature))
 
     def advance_to(self, t: float) -> None:
-        """Simulate up to the last internal step at or before `t` [s]."""
-        while self._t0 + (self._k + 1) * self.car.step <= t + 1e-9:
-            self._step_once()
+        """Simulate up to exactly `t` [s]; a command arriving at `t` itself applies after it."""
+        step = self.car.step
+        while self._t < t - 1e-12:
+            boundary = self._t0 + (self._k + 1) * step
+            stop = min(boundary, t)
+            if self._pending and self._pending[0][0] < stop - 1e-12:
+                arrival, u, kappa = self._pending.popleft()
+                arrival = max(arrival, self._t)
+                self._move(self._t, arrival - self._t)
+                self._t = arrival
+                self._u = max(-self.car.max_speed, min(self.car.max_speed, u))
+                self._kappa = max(-self.car.max_curvature, min(self.car.max_curvature, kappa))
+                self._cmd_arrival = arrival
+                continue
+            self._move(self._t, stop - self._t)
+            self._t = stop
+            if stop >= boundary - 1e-12:
+                self._t = boundary
+                self._k += 1
+                self._record()
+                if self._k % self._odom_every == 0:
+                    self._sample_odometry()
 
     def take_odometry(self, now: float) -> list[OdometryMsg]:
         """Odometry messages delivered by `now` [s], oldest first."""
@@ -177,26 +207,6 @@ class CarSimulator:
         return out
 
     # -- internals ------------------------------------------------------------------------
-    def _step_once(self) -> None:
-        car = self.car
-        t = self.time
-        t_end = t + car.step
-        # An arrival on the step boundary belongs to the next step, so that every command's effect
-        # is recorded one sample after it (consistently, whatever the rounding of its time).
-        while self._pending and self._pending[0][0] < t_end - 1e-12:
-            arrival, u, kappa = self._pending.popleft()
-            arrival = max(arrival, t)
-            self._move(t, arrival - t)
-            t = arrival
-            self._u = max(-car.max_speed, min(car.max_speed, u))
-            self._kappa = max(-car.max_curvature, min(car.max_curvature, kappa))
-            self._cmd_arrival = arrival
-        self._move(t, t_end - t)
-        self._k += 1
-        self._record()
-        if self._k % self._odom_every == 0:
-            self._sample_odometry()
-
     def _move(self, t: float, dt: float) -> None:
         if dt <= 0.0:
             return

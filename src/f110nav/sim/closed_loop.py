@@ -9,6 +9,7 @@ arrives at t = 0, as on a real car.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +31,8 @@ class ControlTrace:
     """What the controller did at each control tick."""
 
     t: list[float] = field(default_factory=list)
+    true_speed: list[float] = field(default_factory=list)  # m/s, the car's at the tick
+    true_travel: list[float] = field(default_factory=list)  # m, the car's since the goal
     velocity: list[float] = field(default_factory=list)  # m/s commanded
     measured: list[float] = field(default_factory=list)  # m, controller's odometry progress
     predicted: list[float] = field(default_factory=list)  # m at effect time
@@ -48,7 +51,7 @@ class DriveResult:
     time_s: float  # when the car came to rest for good
     optimal_time_s: float  # T* from the limits
     max_speed_mps: float
-    max_accel_mps2: float  # peak speed rise over one control period / period
+    max_accel_mps2: float  # peak |speed| rise over a control period / period
     max_decel_mps2: float
     violations: tuple[str, ...]
     completed: bool  # the controller reported done before the time limit
@@ -94,11 +97,13 @@ def run_drive(
     seed: int = 0,
     max_time: float | None = None,
     hold: float = 0.5,
+    on_tick: Callable[[float, Controller], None] | None = None,
 ) -> DriveResult:
     """Drive `distance` [m] along `curvature` [1/m] with `controller` on `car`; measure it.
 
     `limits` are the ones the drive is judged by (T*, violations); `hold` [s] is how long the
-    car must stay put after the controller says done, to show that nothing creeps.
+    car must stay put after the controller says done, to show that nothing creeps. `on_tick`
+    is called before each control step (after odometry), e.g. to change the goal mid-drive.
     """
     period = 1.0 / control_rate
     t_star = optimal_time(distance, limits)
@@ -115,11 +120,15 @@ def run_drive(
             controller.set_goal(distance, curvature)
         for msg in sim.take_odometry(now):
             controller.update_odometry(**msg.kwargs())
+        if on_tick is not None and k >= 0:
+            on_tick(now, controller)
         command = controller.run(now=now)
         sim.send(command, now)
         if k >= 0:
             status = controller.status
             trace.t.append(now)
+            trace.true_speed.append(sim.speed)
+            trace.true_travel.append(sim.travel)
             trace.velocity.append(command.velocity)
             trace.measured.append(status.measured_position)
             trace.predicted.append(status.predicted_position)
@@ -150,10 +159,16 @@ def _measure(
     start = int(np.searchsorted(t_all, -1e-9))
     t = t_all[start:]
     speed = np.asarray(sim.trace.speed)[start:]
-    travel = np.asarray(sim.trace.travel)[start:] - sim.trace.travel[start]
+    at_goal = control.true_travel[0]  # exact: the simulator stopped at t = 0 itself
+    travel = np.asarray(sim.trace.travel)[start:] - at_goal
+    control.true_travel[:] = [x - at_goal for x in control.true_travel]
     moving = np.flatnonzero(np.abs(speed) > REST_SPEED_MPS)
-    time_s = float(t[moving[-1] + 1]) if moving.size and moving[-1] + 1 < t.size else (float(t[-1]) if moving.size else 0.0)
-    peak_speed, peak_accel, peak_decel, violations = _check_limits(speed, sim.car.step, period, limits)
+    time_s = (
+        float(t[moving[-1] + 1]) if moving.size and moving[-1] + 1 < t.size else (float(t[-1]) if moving.size else 0.0)
+    )
+    peak_speed, peak_accel, peak_decel, violations = _check_limits(
+        speed, np.asarray(control.true_speed), period, limits
+    )
     odometry_error = distance - control.measured[-1] if control.measured else distance
     return DriveResult(
         distance=distance,
@@ -177,30 +192,45 @@ def _measure(
 
 
 def _check_limits(
-    speed: NDArray[np.float64], step: float, period: float, limits: MotionLimits
+    speed: NDArray[np.float64], tick_speed: NDArray[np.float64], period: float, limits: MotionLimits
 ) -> tuple[float, float, float, list[str]]:
-    """Peak |speed|, and peak rise / fall of |speed| over any window of one control period."""
+    """Peak |speed| (every step), and peak rise / fall of |speed| over each control period."""
     peak_speed = float(np.max(np.abs(speed))) if speed.size else 0.0
     violations = []
     if peak_speed > limits.max_speed * (1 + 1e-9) + 1e-9:
         violations.append(f"speed {peak_speed:.4f} m/s > max_speed {limits.max_speed:g}")
-    lag = max(1, round(period / step))
-    if speed.size <= lag:
+    if tick_speed.size < 2:
         return peak_speed, 0.0, 0.0, violations
-    v0, v1 = speed[:-lag], speed[lag:]
-    window = lag * step
+    v0, v1 = tick_speed[:-1], tick_speed[1:]
     same_side = v0 * v1 >= 0.0
     change = (np.abs(v1) - np.abs(v0))[same_side]
-    peak_accel = float(max(change.max(initial=0.0), 0.0) / window)
-    peak_decel = float(max(-change.min(initial=0.0), 0.0) / window)
+    peak_accel = float(max(change.max(initial=0.0), 0.0) / period)
+    peak_decel = float(max(-change.min(initial=0.0), 0.0) / period)
     slack = 1.0 + LIMIT_SLACK
     if peak_accel > limits.max_accel * slack:
         violations.append(f"accel {peak_accel:.3f} m/s^2 > max_accel {limits.max_accel:g}")
     if peak_decel > limits.max_decel * slack:
         violations.append(f"decel {peak_decel:.3f} m/s^2 > max_decel {limits.max_decel:g}")
-    # A window through zero both brakes and speeds up: its time must fit both at the limits.
+    # A period through zero both brakes and speeds up: its time must fit both at the limits.
     crossing = ~same_side
     need = np.abs(v0[crossing]) / limits.max_decel + np.abs(v1[crossing]) / limits.max_accel
-    if need.size and float(need.max()) > window * slack:
-        violations.append(f"reversal faster than the limits allow ({float(need.max()):.3f} s > {window:.3f} s)")
+    if need.size and float(need.max()) > period * slack:
+        violations.append(f"reversal faster than the limits allow ({float(need.max()):.3f} s > {period:.3f} s)")
     return peak_speed, peak_accel, peak_decel, violations
+
+
+def acceptance_failures(result: DriveResult, *, tolerance: float = 1e-3, max_periods: float = 3.0) -> list[str]:
+    """Why a noise-free drive misses the core targets (empty if it meets them).
+
+    |stop error| <= tolerance; no limit violation; done before the time limit; and, for moves of
+    0.1 m or more, T - T* - dead time <= max_periods control periods.
+    """
+    failures = list(result.violations)
+    if abs(result.final_error_m) > tolerance:
+        failures.append(f"stop error {result.final_error_m * 1000:+.3f} mm > {tolerance * 1000:g} mm")
+    if not result.completed:
+        failures.append("not done before the time limit")
+    slack = result.excess_time_s - result.dead_time_s
+    if abs(result.distance) >= 0.1 and slack > max_periods * result.control_period_s + 1e-9:
+        failures.append(f"T - T* - dead time = {slack:.3f} s > {max_periods:g} periods")
+    return failures

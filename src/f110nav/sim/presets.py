@@ -89,7 +89,14 @@ def car_to_toml(car: CarModel, *, description: str = "") -> str:
     ]
     for key, value in car.speed_loop.to_dict().items():
         lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
-    lines += ["", "[latency]", f"sensor = {car.latency.sensor!r}", f"actuation = {car.latency.actuation!r}", "", "[odometry]"]
+    lines += [
+        "",
+        "[latency]",
+        f"sensor = {car.latency.sensor!r}",
+        f"actuation = {car.latency.actuation!r}",
+        "",
+        "[odometry]",
+    ]
     for key in ("position_noise", "heading_noise", "speed_noise", "scale_error"):
         lines.append(f"{key} = {getattr(car.odometry, key)!r}")
     return "\n".join(lines) + "\n"
@@ -101,7 +108,7 @@ def _read(name_or_path: str) -> tuple[str, str]:
         try:
             return path.read_text(encoding="utf-8"), str(path)
         except OSError as error:
-            raise ConfigError(f"car profile {path}", "a readable .toml file", error.strerror) from None
+            raise ConfigError(str(path), "a readable .toml file", error.strerror) from None
     folder = resources.files("f110nav.sim") / "presets"
     preset = folder / f"{name_or_path}.toml"
     if not preset.is_file():

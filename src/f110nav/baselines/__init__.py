@@ -1,0 +1,5 @@
+"""Baseline controllers behind the `Controller` interface, to benchmark f110nav side by side."""
+
+from f110nav.baselines.seed_checkpoint_1_1 import SeedCheckpoint11
+
+__all__ = ["SeedCheckpoint11"]

@@ -1,0 +1,68 @@
+"""The discrete law: limits per period, exact stops, and no time wasted."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from f110nav.core.control_law import StepPlan
+from f110nav.core.limits import MotionLimits
+from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, SpeedLoop
+
+LOOPS: list[SpeedLoop] = [Ideal(), RateLimited(9.0), FirstOrder(0.12, 0.08, 12.0)]
+
+
+def rollout(plan: StepPlan, remaining: float, v0: float, periods: int = 4000) -> tuple[float, float, int]:
+    """Apply the law period after period, exactly as the car would; return where it stops."""
+    s, v = 0.0, v0
+    for n in range(periods):
+        target = plan.target_speed(remaining - s, v)
+        lo, hi = plan.reachable(v)
+        assert lo - 1e-12 <= target <= hi + 1e-12
+        u = plan.loop.command_for(v, target, plan.period)
+        v, ds = plan.loop.propagate(v, u, plan.period)
+        s += ds
+        if abs(v) < 1e-12 and abs(remaining - s) < 1e-9:
+            return s, v, n
+    return s, v, periods
+
+
+@pytest.mark.parametrize("loop", LOOPS)
+def test_reachable_respects_the_limits(loop: SpeedLoop) -> None:
+    plan = StepPlan.build(MotionLimits(2.0, 4.0, 6.0), loop, 0.05)
+    assert plan.reachable(0.0) == pytest.approx((-0.2, 0.2))
+    assert plan.reachable(1.0) == pytest.approx((0.7, 1.2))
+    assert plan.reachable(2.0) == pytest.approx((1.7, 2.0))
+    # Through zero: brake 0.1 m/s (a sixth of the period at 6 m/s^2), then 5/6 of 0.2 backwards.
+    assert plan.reachable(0.1)[0] == pytest.approx(-(1 - 0.1 / 0.3) * 0.2)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    distance=st.floats(-20.0, 20.0).filter(lambda d: abs(d) > 1e-3),
+    v0=st.floats(-3.0, 3.0),
+    loop=st.sampled_from(LOOPS),
+    period=st.sampled_from([0.025, 0.05]),
+)
+def test_law_stops_exactly_from_any_state(distance: float, v0: float, loop: SpeedLoop, period: float) -> None:
+    plan = StepPlan.build(MotionLimits(3.0, 3.0, 6.0), loop, period)
+    s, _, n = rollout(plan, distance, v0)
+    assert n < 4000
+    assert s == pytest.approx(distance, abs=1e-9)
+
+
+def test_law_is_time_optimal_within_a_period() -> None:
+    limits = MotionLimits(1.0, 4.0, 4.0)
+    for loop in LOOPS:
+        plan = StepPlan.build(limits, loop, 0.05)
+        _, _, periods = rollout(plan, 2.0, 0.0)
+        # T* = 2.25 s; the discrete optimum may not be shorter, and the law wastes < 2 periods.
+        assert 2.25 - 0.05 <= periods * 0.05 <= 2.25 + 2 * 0.05
+
+
+def test_braking_distance_exceeds_the_continuous_one_by_half_a_period() -> None:
+    plan = StepPlan.build(MotionLimits(5.0, 4.0, 4.0), Ideal(), 0.05)
+    v = 2.0  # continuous: v^2 / 2b = 0.5 m; discrete steps of 0.2 m/s held 0.05 s each
+    assert plan.braking_displacement(v) == pytest.approx(0.05 * sum(2.0 - 0.2 * j for j in range(1, 11)))
+    assert plan.braking_displacement(-v) == -plan.braking_displacement(v)

@@ -1,0 +1,223 @@
+"""Navigation's contract: validation, safety, clean ends, and driving from any state."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from f110nav import ConfigError, DriveCommand, FirstOrder, Latency, MotionLimits, Navigation, Phase
+from f110nav.sim import CarModel, CarSimulator, OdometryMsg, load_car, run_drive
+from tests.helpers import hold_speed, loop
+
+LIMITS = MotionLimits(max_speed=1.0, max_accel=4.0, max_decel=4.0)
+ODOM: dict[str, Any] = {"loc": (0.0, 0.0), "angle": 0.0, "vel": (0.0, 0.0), "ang_vel": 0.0}
+
+
+def ut_nav(**kwargs: object) -> Navigation:
+    return Navigation(limits=LIMITS, latency=Latency(0.0, 0.0), control_rate=20.0, **kwargs)  # type: ignore[arg-type]
+
+
+# -- validation -------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("build", "field"),
+    [
+        (lambda: MotionLimits(-1.0, 4.0, 4.0), "max_speed"),
+        (lambda: MotionLimits(1.0, 0.0, 4.0), "max_accel"),
+        (lambda: MotionLimits(1.0, 4.0, math.nan), "max_decel"),
+        (lambda: MotionLimits(math.inf, 4.0, 4.0), "max_speed"),
+        (lambda: MotionLimits(1.0, 4.0, 4.0, max_curvature=-1.0), "max_curvature"),
+        (lambda: Latency(sensor=-0.01), "latency.sensor"),
+        (lambda: Latency(actuation=math.nan), "latency.actuation"),
+        (lambda: Latency(actuation=5.0), "latency.actuation"),
+        (lambda: Navigation(LIMITS, control_rate=0.0), "control_rate"),
+        (lambda: Navigation(LIMITS, control_rate=-20.0), "control_rate"),
+        (lambda: Navigation(LIMITS, control_rate=math.nan), "control_rate"),
+        (lambda: Navigation(LIMITS, tolerance=0.0), "tolerance"),
+        (lambda: Navigation(LIMITS, odom_timeout=-1.0), "odom_timeout"),
+        (lambda: ut_nav().set_goal(math.nan), "distance"),
+        (lambda: Navigation(MotionLimits(1, 4, 4, max_curvature=1.0)).set_goal(1.0, 2.0), "curvature"),
+        (lambda: ut_nav().run(now=math.inf), "now"),
+    ],
+)
+def test_invalid_values_name_field_and_range(build: object, field: str) -> None:
+    with pytest.raises(ValueError, match="must be") as info:
+        build()  # type: ignore[operator]
+    assert isinstance(info.value, ConfigError)
+    assert info.value.field == field
+    assert str(info.value).startswith(field)
+    assert "[" in info.value.allowed or "(" in info.value.allowed  # a range is stated
+
+
+# -- safety -----------------------------------------------------------------------------------
+def test_no_odometry_means_stop_with_a_reason() -> None:
+    nav = ut_nav()
+    nav.set_goal(2.0)
+    assert nav.run(now=0.0) == DriveCommand(0.0, 0.0)
+    assert nav.status.phase is Phase.NO_ODOMETRY
+    assert "no odometry" in nav.status.reason
+
+
+def test_stale_odometry_commands_zero_within_the_timeout_and_resumes() -> None:
+    car = load_car("ut-automata")
+    sim = CarSimulator(car, seed=3, start_time=-0.2)
+    nav = ut_nav()
+    nav.set_goal(3.0)
+    cut = {"from": 0.6, "to": 1.2}
+
+    def stall(msg: OdometryMsg) -> list[OdometryMsg]:
+        return [] if cut["from"] < msg.stamp < cut["to"] else [msg]
+
+    commands = loop(nav, sim, start=-0.2, stop=5.0, period=0.05, odometry=stall)
+    stale = [t for t, c in commands if cut["from"] + 0.25 + 0.05 <= t < cut["to"]]
+    assert stale and all(c.velocity == 0.0 for t, c in commands if t in stale)
+    moving_late = [c.velocity for t, c in commands if cut["from"] + 0.25 + 0.05 <= t < cut["to"]]
+    assert moving_late == [0.0] * len(moving_late)
+    assert any(c.velocity > 0 for t, c in commands if t > cut["to"] + 0.05)  # drive resumes
+    assert nav.done
+    assert abs(3.0 - sim.travel) <= 1e-3
+
+
+def test_bad_odometry_is_rejected_and_never_changes_a_command(caplog: pytest.LogCaptureFixture) -> None:
+    car = load_car("ut-automata")
+
+    def run(inject: bool) -> list[tuple[float, DriveCommand]]:
+        sim = CarSimulator(car, seed=5, start_time=-0.2)
+        nav = ut_nav()
+        nav.set_goal(1.5)
+        last: list[OdometryMsg] = []
+
+        def corrupt(msg: OdometryMsg) -> list[OdometryMsg]:
+            out = [msg]
+            if inject:
+                out += [
+                    OdometryMsg((math.nan, 0.0), 0.0, (0.0, 0.0), 0.0, msg.stamp + 1e-3),
+                    OdometryMsg(msg.loc, msg.angle, (math.inf, 0.0), 0.0, msg.stamp + 2e-3),
+                    msg,  # duplicate
+                ]
+                if last:
+                    out.append(last[0])  # out of order
+            last[:] = [msg]
+            return out
+
+        return loop(nav, sim, start=-0.2, stop=3.0, period=0.05, odometry=corrupt)
+
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        dirty = run(inject=True)
+    clean = run(inject=False)
+    assert dirty == clean
+    messages = " ".join(r.getMessage() for r in caplog.records)
+    assert "non-finite" in messages and "duplicated" in messages and "out-of-order" in messages
+
+
+def test_rejection_is_reported_by_the_return_value() -> None:
+    nav = ut_nav()
+    assert nav.update_odometry(stamp=1.0, **ODOM)
+    assert not nav.update_odometry(stamp=1.0, **ODOM)
+    assert not nav.update_odometry(stamp=0.5, **ODOM)
+    assert not nav.update_odometry(loc=(0.0, math.nan), angle=0.0, vel=(0.0, 0.0), ang_vel=0.0, stamp=2.0)
+    assert nav.update_odometry(stamp=2.0, **ODOM)
+    assert nav.status.rejected_odometry == 0  # status updates on run
+    nav.run(now=2.0)
+    assert nav.status.rejected_odometry == 3
+
+
+# -- clean ends -------------------------------------------------------------------------------
+def test_ends_with_exact_zeros_and_stays_done() -> None:
+    nav = ut_nav()
+    car = load_car("ut-automata")
+    result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0, hold=2.0)
+    assert result.completed
+    assert abs(result.final_error_m) <= 1e-3
+    phases = result.control.phase
+    first_done = phases.index("done")
+    assert all(p == "done" for p in phases[first_done:])
+    assert all(v == 0.0 for v in result.control.velocity[first_done - 1 :])  # exactly 0, no twitch
+    # no creep: the car has not moved during the 2 s hold
+    t_done = result.control.t[first_done]
+    after = result.travel[result.t >= t_done]
+    assert np.ptp(after) == 0.0
+
+
+def test_a_residual_error_is_corrected_with_a_gentle_move() -> None:
+    # The controller underestimates the actuation latency, so it first stops a little long.
+    car = load_car("ut-automata").with_changes(latency=Latency(0.0, 0.03))
+    nav = ut_nav()
+    result = run_drive(nav, car, distance=1.0, limits=LIMITS, control_rate=20.0)
+    assert result.completed
+    assert abs(result.final_error_m) <= 1e-3
+    moves_back = [v for v, p in zip(result.control.velocity, result.control.phase, strict=True) if v < 0]
+    assert moves_back, "expected a correction backwards"
+    assert max(abs(v) for v in moves_back) <= 0.5  # gentle: well under the speed limit
+    assert not result.violations
+
+
+# -- from any state ---------------------------------------------------------------------------
+def test_negative_distance_drives_backwards() -> None:
+    nav = ut_nav()
+    result = run_drive(nav, load_car("ut-automata"), distance=-1.0, limits=LIMITS, control_rate=20.0)
+    assert max(result.control.velocity) <= 0.0
+    assert abs(result.final_error_m) <= 1e-3
+
+
+def test_takes_over_a_car_that_is_already_moving() -> None:
+    car = load_car("ut-automata")
+    sim = CarSimulator(car, seed=2, start_time=0.0)
+    nav = ut_nav()
+    hold_speed(sim, nav, 0.8, until=1.0)
+    nav.set_goal(1.0)
+    before = sim.travel
+    loop(nav, sim, start=1.0, stop=4.0, period=0.05)
+    assert nav.done
+    # the goal is measured from the last odometry pose at set_goal, 0-25 ms before t = 1 s
+    assert sim.travel - before == pytest.approx(1.0, abs=0.8 * 0.025 + 1e-3)
+
+
+def test_goal_inside_the_stopping_distance_brakes_and_comes_back() -> None:
+    limits = MotionLimits(3.0, 3.0, 6.0)
+    car = load_car("ut-automata")
+    sim = CarSimulator(car, seed=4, start_time=0.0)
+    nav = Navigation(limits=limits, latency=Latency(), control_rate=40.0)
+    hold_speed(sim, nav, 3.0, until=1.5)
+    nav.set_goal(0.2)  # stopping from 3 m/s takes 0.75 m
+    start = sim.travel
+    loop(nav, sim, start=1.5, stop=5.0, period=0.025)
+    speeds = np.asarray(sim.trace.speed)[np.asarray(sim.trace.t) >= 1.5]
+    assert speeds.min() < 0.0  # it came back
+    assert nav.done
+    # the goal is set from the latest odometry (0-25 ms old at 3 m/s)
+    assert sim.travel - start == pytest.approx(0.2, abs=3.0 * 0.025 + 1e-3)
+    assert abs(sim.travel - start - 0.2 - (nav.status.measured_position - 0.2)) < 0.08
+
+
+def test_a_goal_changed_mid_drive_is_honoured() -> None:
+    car = load_car("ut-automata").with_changes(latency=Latency(0.085, 0.085))
+    nav = Navigation(limits=LIMITS, latency=car.latency, control_rate=20.0)
+
+    def carrot(now: float, controller: object) -> None:
+        if abs(now - 1.0) < 1e-9:
+            nav.set_goal(0.5)
+
+    result = run_drive(nav, car, distance=3.0, limits=LIMITS, control_rate=20.0, on_tick=carrot)
+    assert result.completed
+    # The new goal is 0.5 m from the pose in the newest odometry at t = 1 s: measured at
+    # 0.9 s (40 Hz samples, delivered 85 ms late), when the car was already ~0.8 m along.
+    anchor = result.travel[int(np.argmin(np.abs(result.t - 0.9)))]
+    assert anchor > 0.5
+    assert result.travel[-1] - anchor == pytest.approx(0.5, abs=1e-3)
+    assert not result.violations
+
+
+def test_first_order_loop_model_is_used_for_the_command() -> None:
+    loop_model = FirstOrder(0.15, 0.1, 8.0)
+    car = CarModel(speed_loop=loop_model, latency=Latency(0.085, 0.085))
+    nav = Navigation(limits=LIMITS, latency=car.latency, control_rate=20.0, speed_loop=car.controller_speed_loop())
+    result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0)
+    assert abs(result.final_error_m) <= 1e-3
+    # to make a lagging car accelerate at 4 m/s^2 the command must lead the speed
+    assert max(result.control.velocity) > LIMITS.max_speed
+    assert result.max_speed_mps <= LIMITS.max_speed + 1e-9
+    assert not result.violations
