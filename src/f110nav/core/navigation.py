@@ -15,6 +15,7 @@ from typing import Protocol
 
 from f110nav.core.arc import ArcTracker
 from f110nav.core.control_law import StepPlan
+from f110nav.core.estimator import ArcEstimator, EstimatorConfig, Verdict
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
 from f110nav.core.prediction import CommandHistory, predict
 from f110nav.core.speed_loop import RateLimited, SpeedLoop
@@ -26,6 +27,7 @@ log = logging.getLogger("f110nav.navigation")
 MAX_GOAL_DISTANCE_M = 10_000.0
 #: Long enough for any speed loop to settle [s] (time constants are at most 10 s).
 _FOREVER_S = 100.0
+_DEFAULT_ESTIMATOR = EstimatorConfig()
 
 
 class Phase(StrEnum):
@@ -57,7 +59,7 @@ class NavStatus:
     reason: str
     goal: float  # m along the arc
     curvature: float  # 1/m
-    measured_position: float  # m along the arc at the last odometry
+    measured_position: float  # m along the arc at the newest odometry (estimated, or raw)
     predicted_position: float  # m, when the new command takes effect
     predicted_speed: float  # m/s, when the new command takes effect
     distance_to_go: float  # m, goal - predicted_position
@@ -101,6 +103,8 @@ class Navigation:
         control_rate: float = 20.0,
         *,
         speed_loop: SpeedLoop | None = None,
+        estimator: EstimatorConfig | None = _DEFAULT_ESTIMATOR,
+        odometry_scale: float = 1.0,
         tolerance: float = 0.001,
         odom_timeout: float = 0.25,
         rest_speed: float = 0.01,
@@ -114,10 +118,13 @@ class Navigation:
         loop = RateLimited(9.0) if speed_loop is None else speed_loop
         if not isinstance(loop, SpeedLoop):
             raise ConfigError("speed_loop", "a SpeedLoop (Ideal, RateLimited or FirstOrder)", loop)
+        if estimator is not None and not isinstance(estimator, EstimatorConfig):
+            raise ConfigError("estimator", "an EstimatorConfig or None (raw odometry)", estimator)
         self.limits = limits
         self.latency = latency
         self.control_rate = validate_control_rate(control_rate)
         self.speed_loop = loop
+        self.odometry_scale = require_range("odometry_scale", odometry_scale, low=0.5, high=2.0)
         self.tolerance = require_range("tolerance", tolerance, low=0.0, high=1.0, low_open=True, unit="m")
         self.odom_timeout = require_range("odom_timeout", odom_timeout, low=0.0, high=10.0, low_open=True, unit="s")
         self.rest_speed = require_range("rest_speed", rest_speed, low=0.0, high=1.0, unit="m/s")
@@ -127,30 +134,44 @@ class Navigation:
         self.period = 1.0 / self.control_rate
         self._plan = StepPlan.build(limits, loop, self.period)
         self._history = CommandHistory(horizon=2.0 + latency.total + self.odom_timeout)
-        self._odom: _Odometry | None = None
+        self._estimator = None if estimator is None else ArcEstimator(estimator, loop)
+        self._odom: _Odometry | None = None  # newest message used (accepted)
+        self._last_stamp = -math.inf  # newest stamp received, for duplicate / order checks
         self._tracker: ArcTracker | None = None
-        self._measured = 0.0  # m along the arc at the last odometry
-        self._goal: float | None = None
+        self._measured = 0.0  # m along the arc at the newest accepted odometry
+        self._goal: float | None = None  # m along the arc, in the tracker's coordinate
+        self._distance = 0.0  # m, the goal as the user gave it
         self._curvature = 0.0
         self._done = False
         self._rejected = 0
+        self._jumps = 0
+        self._note = ""  # last notable event (outlier, jump), reported in the status
         self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
 
     # -- inputs ---------------------------------------------------------------------------
     def set_goal(self, distance: float, curvature: float = 0.0) -> None:
         """Drive `distance` [m] (signed; < 0 backwards) along an arc of `curvature` [1/m].
 
-        Travel is measured from the latest odometry pose (or the first one, if none arrived
-        yet). Calling it while driving replaces the goal (a carrot).
+        Travel is measured from the newest odometry pose (or the first one, if none arrived
+        yet) — with the estimator, from its estimate of where the car was then. Calling it
+        while driving replaces the goal (a carrot).
         """
         goal, kappa = validate_goal(distance, curvature, self.limits)
-        self._goal = goal
+        self._distance = goal
         self._curvature = kappa
         self._done = False
-        self._tracker = None
+        self._goal = goal
+        odom = self._odom
+        if odom is None:
+            self._tracker = None
+            return
+        # New arc through the newest pose; the estimate moves along with the coordinate.
+        offset = -self._measured
+        self._tracker = ArcTracker(odom.x, odom.y, odom.theta, kappa)
         self._measured = 0.0
-        if self._odom is not None:
-            self._anchor(self._odom)
+        if self._estimator is not None and self._estimator.initialised:
+            self._estimator.shift(offset)
+            self._goal = goal + self._estimator.estimate().position
 
     def update_odometry(
         self,
@@ -163,7 +184,9 @@ class Navigation:
         """Take one odometry message; return False (and log why) if it was rejected.
 
         loc [m] and angle [rad]: pose in the odometry frame; vel [m/s]: body-frame velocity;
-        ang_vel [rad/s]; stamp [s]: the message's time stamp.
+        ang_vel [rad/s]; stamp [s]: the message's time stamp. Rejected: non-finite, duplicated
+        or out-of-order messages, and (with the estimator) outliers. An odometry jump is
+        absorbed by re-anchoring the arc, and reported.
         """
         try:
             x, y = (float(c) for c in loc)
@@ -173,15 +196,31 @@ class Navigation:
             return self._reject("malformed odometry (loc and vel need two numbers)")
         if not all(math.isfinite(v) for v in values):
             return self._reject(f"non-finite odometry at stamp {stamp!r}")
-        if self._odom is not None and values[-1] <= self._odom.stamp:
-            kind = "duplicated" if values[-1] == self._odom.stamp else "out-of-order"
-            return self._reject(f"{kind} odometry stamp {values[-1]:.6f} s (last {self._odom.stamp:.6f} s)")
-        odom = _Odometry(x, y, values[2], vx, values[-1])
+        t = values[-1]
+        if t <= self._last_stamp:
+            kind = "duplicated" if t == self._last_stamp else "out-of-order"
+            return self._reject(f"{kind} odometry stamp {t:.6f} s (last {self._last_stamp:.6f} s)")
+        self._last_stamp = t
+        odom = _Odometry(x, y, values[2], vx, t)
+        if self._tracker is None:
+            self._tracker = ArcTracker(x, y, odom.theta, self._curvature)
+        scale = self.odometry_scale
+        progress = self._tracker.progress(x, y, commit=False) / scale
+        if self._estimator is not None:
+            measured_at = self._estimator.smooth_time(t) - self.latency.sensor
+            verdict = self._estimator.update(measured_at, progress, vx / scale, self._history)
+            if verdict is Verdict.OUTLIER:
+                self._note = f"odometry outlier at {t:.3f} s rejected"
+                return self._reject(f"outlier odometry at stamp {t:.6f} s (far from the prediction)")
+            if verdict is Verdict.JUMP:
+                progress = self._estimator.jump_position
+                self._tracker = ArcTracker.through(x, y, odom.theta, self._curvature, progress * scale)
+                self._jumps += 1
+                self._note = f"odometry jumped by {self._estimator.jump_size:+.3f} m at {t:.3f} s; re-anchored"
+                log.warning("%s", self._note)
+        self._tracker.commit()
         self._odom = odom
-        if self._goal is not None and self._tracker is None:
-            self._anchor(odom)
-        if self._tracker is not None:
-            self._measured = self._tracker.progress(x, y)
+        self._measured = progress
         return True
 
     # -- outputs --------------------------------------------------------------------------
@@ -193,6 +232,11 @@ class Navigation:
     @property
     def status(self) -> NavStatus:
         return self._status
+
+    @property
+    def jumps(self) -> int:
+        """Odometry jumps absorbed so far."""
+        return self._jumps
 
     def run(self, now: float) -> DriveCommand:
         """The command to send at time `now` [s]; call it once per control period."""
@@ -206,34 +250,50 @@ class Navigation:
         if self._goal is None:
             return self._hold(now, Phase.IDLE, "no goal")
         goal = self._goal
-        measured_at = odom.stamp - self.latency.sensor
+        measured_at, measured, measured_speed, uncertainty = self._measurement()
         position, speed = predict(
-            position=self._measured,
-            speed=odom.speed,
+            position=measured,
+            speed=measured_speed,
             measured_at=measured_at,
             until=now + self.latency.actuation,
             history=self._history,
             loop=self.speed_loop,
         )
         to_go = goal - position
-        measured_error = goal - self._measured
+        measured_error = goal - measured
         if self._done and abs(measured_error) > self.rearm_distance:
             self._done = False
         if not self._done:
-            at_rest = abs(odom.speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
-            self._done = at_rest and abs(measured_error) <= self.tolerance
+            at_rest = abs(measured_speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
+            sure = uncertainty <= 0.5 * self.tolerance
+            self._done = at_rest and sure and abs(measured_error) <= self.tolerance
         if self._done:
             return self._hold(now, Phase.DONE, "at rest at the goal", position, speed)
-        if abs(to_go) <= self.tolerance and self._quiet(speed):
+        stopped = abs(speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
+        if abs(to_go) <= self.tolerance and (stopped or self._quiet(speed)):
             return self._hold(now, Phase.SETTLE, "stopped at the goal, waiting for odometry", position, speed)
+        if stopped and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
+            return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
         target = self._plan.target_speed(to_go, speed, snap=0.1 * self.tolerance)
         velocity = self.speed_loop.command_for(speed, target, self.period)
         if not math.isfinite(velocity):  # defensive: never let a non-finite value reach the car
             return self._hold(now, Phase.STALE, "internal error: non-finite command", position, speed)
         phase = _phase(speed, target)
-        return self._send(now, velocity, phase, "", position, speed, target)
+        return self._send(now, velocity, phase, self._note, position, speed, target)
 
     # -- internals ------------------------------------------------------------------------
+    def _measurement(self) -> tuple[float, float, float, float]:
+        """(time [s], position [m], speed [m/s], position std [m]) of the newest state known.
+
+        From the estimator, or the raw odometry (taken at face value: std 0).
+        """
+        if self._estimator is not None and self._estimator.initialised:
+            est = self._estimator.estimate()
+            return est.time, est.position, est.speed, est.position_std
+        assert self._odom is not None
+        odom = self._odom
+        return odom.stamp - self.latency.sensor, self._measured, odom.speed / self.odometry_scale, 0.0
+
     def _quiet(self, speed: float) -> bool:
         """Is `speed` so slow that commanding 0 now moves the car less than 1 % of tolerance?
 
@@ -244,10 +304,6 @@ class Navigation:
         if abs(speed) * self.period > negligible:
             return False
         return abs(self.speed_loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= negligible
-
-    def _anchor(self, odom: _Odometry) -> None:
-        self._tracker = ArcTracker(odom.x, odom.y, odom.theta, self._curvature)
-        self._measured = 0.0
 
     def _reject(self, why: str) -> bool:
         self._rejected += 1
@@ -264,14 +320,16 @@ class Navigation:
         self, now: float, velocity: float, phase: Phase, reason: str, position: float, speed: float, target: float
     ) -> DriveCommand:
         self._history.record(now + self.latency.actuation, velocity)
-        goal = 0.0 if self._goal is None else self._goal
+        goal = self._distance if self._goal is None else self._goal
+        offset = goal - self._distance  # positions are reported from where the goal was set
+        believed = self._measurement()[1] if self._odom is not None else 0.0
         self._status = NavStatus(
             phase=phase,
             reason=reason,
-            goal=goal,
+            goal=self._distance,
             curvature=self._curvature,
-            measured_position=self._measured,
-            predicted_position=position,
+            measured_position=believed - offset,
+            predicted_position=position - offset,
             predicted_speed=speed,
             distance_to_go=goal - position,
             target_speed=target,

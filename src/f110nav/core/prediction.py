@@ -13,6 +13,10 @@ from dataclasses import dataclass
 
 from f110nav.core.speed_loop import SpeedLoop
 
+#: Times closer than this [s] are the same instant (a command due at a measurement's time acts
+#: after it, as the simulator and a sampled car see it).
+TIME_EPS = 1e-9
+
 
 @dataclass(frozen=True)
 class SentCommand:
@@ -41,11 +45,15 @@ class CommandHistory:
             sent.popleft()
         start = 0
         for i, cmd in enumerate(sent):
-            if cmd.effect_time <= time:
+            if cmd.effect_time <= time + TIME_EPS:
                 start = i
             else:
                 break
         return list(sent)[start:]
+
+    def known_at(self, time: float) -> bool:
+        """Is the command in effect at `time` one we sent (not an assumption)?"""
+        return bool(self._sent) and self._sent[0].effect_time <= time + TIME_EPS
 
     def all_zero_since(self, time: float) -> bool:
         """True if the command in effect at `time` and every later one is exactly 0."""
@@ -70,11 +78,11 @@ def predict(
     commands = history.commands_since(measured_at)
     u = speed
     for cmd in commands:
-        if cmd.effect_time <= t:
+        if cmd.effect_time <= t + TIME_EPS:
             u = cmd.velocity
             continue
-        if cmd.effect_time >= until:
-            break
+        if cmd.effect_time >= until - TIME_EPS:
+            break  # a command taking effect at `until` itself acts after it (left limit)
         v, ds = loop.propagate(v, u, cmd.effect_time - t)
         s += ds
         t = cmd.effect_time

@@ -23,8 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from f110nav.core.arc import arc_step
 from f110nav.core.limits import Latency
 from f110nav.core.navigation import DriveCommand
+from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import RateLimited, SpeedLoop
 from f110nav.errors import ConfigError, require_range
 
@@ -54,6 +56,54 @@ class OdometryErrors:
 
 
 @dataclass(frozen=True)
+class OdometryFaults:
+    """Faults injected into the odometry stream (all off by default).
+
+    drop_rate: fraction of messages lost at random; burst_rate: chance per message that a burst
+    of losses starts, lasting burst_length [s]; stamp_jitter [s]: stamps off by up to +-this
+    (uniform); duplicate_rate / reorder_rate: fraction of messages sent twice / swapped with the
+    next one; speed_quantum [m/s]: reported speed rounded to this step; jump_time [s] with
+    jump_x, jump_y [m], jump_theta [rad]: the odometry frame jumps once by this much; stall_time
+    [s] and stall_duration [s]: no messages at all in that window.
+    """
+
+    drop_rate: float = 0.0
+    burst_rate: float = 0.0
+    burst_length: float = 0.2
+    stamp_jitter: float = 0.0
+    duplicate_rate: float = 0.0
+    reorder_rate: float = 0.0
+    speed_quantum: float = 0.0
+    jump_time: float = math.inf
+    jump_x: float = 0.0
+    jump_y: float = 0.0
+    jump_theta: float = 0.0
+    stall_time: float = math.inf
+    stall_duration: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("drop_rate", "burst_rate", "duplicate_rate", "reorder_rate"):
+            object.__setattr__(self, name, require_range(f"faults.{name}", getattr(self, name), low=0.0, high=1.0))
+        ranges = {
+            "burst_length": (0.0, 10.0, "s"),
+            "stamp_jitter": (0.0, 0.1, "s"),
+            "speed_quantum": (0.0, 1.0, "m/s"),
+            "jump_x": (-1e4, 1e4, "m"),
+            "jump_y": (-1e4, 1e4, "m"),
+            "jump_theta": (-math.pi, math.pi, "rad"),
+            "stall_duration": (0.0, 1e4, "s"),
+        }
+        for name, (low, high, unit) in ranges.items():
+            value = require_range(f"faults.{name}", getattr(self, name), low=low, high=high, unit=unit)
+            object.__setattr__(self, name, value)
+        for name in ("jump_time", "stall_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, float) and value == math.inf):
+                value = require_range(f"faults.{name}", value, low=-1e6, high=1e6, unit="s (or inf: never)")
+            object.__setattr__(self, name, value)
+
+
+@dataclass(frozen=True)
 class CarModel:
     """Everything the simulator needs to know about one car (a car profile)."""
 
@@ -66,6 +116,7 @@ class CarModel:
     step: float = 0.005  # s, internal integration step
     odom_rate: float = 40.0  # Hz, must divide the step grid
     odometry: OdometryErrors = field(default_factory=OdometryErrors)
+    faults: OdometryFaults = field(default_factory=OdometryFaults)
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -143,7 +194,10 @@ class CarSimulator:
         self._kappa = 0.0
         self._cmd_arrival = -math.inf
         self._pending: deque[tuple[float, float, float]] = deque()
-        self._outbox: deque[OdometryMsg] = deque()
+        self._outbox: deque[tuple[float, OdometryMsg]] = deque()  # (delivery time, message)
+        self._held: OdometryMsg | None = None  # a message waiting to be delivered out of order
+        self._burst_until = -math.inf
+        self._jumped = False
         self.ignored_commands = 0
         self.trace = SimTrace()
         self._record()
@@ -181,7 +235,7 @@ class CarSimulator:
         while self._t < t - 1e-12:
             boundary = self._t0 + (self._k + 1) * step
             stop = min(boundary, t)
-            if self._pending and self._pending[0][0] < stop - 1e-12:
+            if self._pending and self._pending[0][0] < stop - TIME_EPS:
                 arrival, u, kappa = self._pending.popleft()
                 arrival = max(arrival, self._t)
                 self._move(self._t, arrival - self._t)
@@ -202,8 +256,8 @@ class CarSimulator:
     def take_odometry(self, now: float) -> list[OdometryMsg]:
         """Odometry messages delivered by `now` [s], oldest first."""
         out = []
-        while self._outbox and self._outbox[0].stamp <= now + 1e-9:
-            out.append(self._outbox.popleft())
+        while self._outbox and self._outbox[0][0] <= now + 1e-9:
+            out.append(self._outbox.popleft()[1])
         return out
 
     # -- internals ------------------------------------------------------------------------
@@ -229,7 +283,14 @@ class CarSimulator:
 
     def _sample_odometry(self) -> None:
         errors = self.car.odometry
+        faults = self.car.faults
         rng = self._rng
+        now = self.time
+        if not self._jumped and now >= faults.jump_time:
+            self._jumped = True
+            self._ox += faults.jump_x
+            self._oy += faults.jump_y
+            self._otheta += faults.jump_theta
         scale = 1.0 + errors.scale_error
         x, y, theta = self._ox, self._oy, self._otheta
         speed = self._v * scale
@@ -240,16 +301,38 @@ class CarSimulator:
             theta += float(rng.normal(0.0, errors.heading_noise))
         if errors.speed_noise > 0.0:
             speed *= 1.0 + float(rng.normal(0.0, errors.speed_noise))
-        stamp = self.time + self.car.latency.sensor
-        theta = math.remainder(theta, math.tau)
-        self._outbox.append(OdometryMsg((x, y), theta, (speed, 0.0), self._kappa * self._v * scale, stamp))
+        if faults.speed_quantum > 0.0:
+            speed = round(speed / faults.speed_quantum) * faults.speed_quantum
+        delivery = now + self.car.latency.sensor
+        stamp = delivery
+        if faults.stamp_jitter > 0.0:
+            stamp += float(rng.uniform(-faults.stamp_jitter, faults.stamp_jitter))
+        msg = OdometryMsg((x, y), math.remainder(theta, math.tau), (speed, 0.0), self._kappa * self._v * scale, stamp)
+        if self._lost(now, faults):
+            return
+        out = [msg, msg] if faults.duplicate_rate > 0.0 and rng.random() < faults.duplicate_rate else [msg]
+        if self._held is not None:
+            out.append(self._held)  # the held message arrives after its successor
+            self._held = None
+        elif faults.reorder_rate > 0.0 and rng.random() < faults.reorder_rate:
+            self._held, out = out[0], out[1:]
+        self._outbox.extend((delivery, m) for m in out)
+
+    def _lost(self, now: float, faults: OdometryFaults) -> bool:
+        """Is the message sampled at `now` lost (stall, burst or random drop)?"""
+        rng = self._rng
+        if faults.stall_time <= now < faults.stall_time + faults.stall_duration:
+            return True
+        if now < self._burst_until:
+            return True
+        if faults.burst_rate > 0.0 and rng.random() < faults.burst_rate:
+            self._burst_until = now + faults.burst_length
+            return True
+        return faults.drop_rate > 0.0 and bool(rng.random() < faults.drop_rate)
 
 
 def _along_arc(x: float, y: float, theta: float, kappa: float, ds: float) -> tuple[float, float, float]:
-    """Pose after driving ds [m] along an arc of curvature kappa [1/m] (exact)."""
-    if abs(kappa) < 1e-9:
-        return x + ds * math.cos(theta), y + ds * math.sin(theta), theta
-    theta_new = theta + kappa * ds
-    x_new = x + (math.sin(theta_new) - math.sin(theta)) / kappa
-    y_new = y - (math.cos(theta_new) - math.cos(theta)) / kappa
-    return x_new, y_new, theta_new
+    """Pose after driving ds [m] along an arc of curvature kappa [1/m] (exact, any curvature)."""
+    dx, dy, dtheta = arc_step(kappa, ds)
+    c, s = math.cos(theta), math.sin(theta)
+    return x + c * dx - s * dy, y + s * dx + c * dy, theta + dtheta

@@ -22,6 +22,8 @@ from f110nav.sim.car import CarModel, CarSimulator
 
 #: Below this true speed [m/s] the car counts as at rest (0.1 mm/s).
 REST_SPEED_MPS = 1e-4
+#: Numerical slack on the speed limit [m/s] (a micrometre per second).
+SPEED_SLACK_MPS = 1e-6
 #: Relative slack on the acceleration limits when checking a drive (the issue's 1 %).
 LIMIT_SLACK = 0.01
 
@@ -97,17 +99,19 @@ def run_drive(
     seed: int = 0,
     max_time: float | None = None,
     hold: float = 0.5,
+    warmup: float = 0.5,
     on_tick: Callable[[float, Controller], None] | None = None,
 ) -> DriveResult:
     """Drive `distance` [m] along `curvature` [1/m] with `controller` on `car`; measure it.
 
     `limits` are the ones the drive is judged by (T*, violations); `hold` [s] is how long the
-    car must stay put after the controller says done, to show that nothing creeps. `on_tick`
+    car must stay put after the controller says done, to show that nothing creeps; `warmup`
+    [s] how long the car stands with odometry flowing before the goal. `on_tick`
     is called before each control step (after odometry), e.g. to change the goal mid-drive.
     """
     period = 1.0 / control_rate
     t_star = optimal_time(distance, limits)
-    warmup_ticks = math.ceil((car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
+    warmup_ticks = math.ceil((max(warmup, 0.0) + car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
     sim = CarSimulator(car, seed=seed, start_time=-warmup_ticks * period)
     limit = max_time if max_time is not None else 2.0 * t_star + car.latency.total + 5.0
     trace = ControlTrace()
@@ -197,7 +201,7 @@ def _check_limits(
     """Peak |speed| (every step), and peak rise / fall of |speed| over each control period."""
     peak_speed = float(np.max(np.abs(speed))) if speed.size else 0.0
     violations = []
-    if peak_speed > limits.max_speed * (1 + 1e-9) + 1e-9:
+    if peak_speed > limits.max_speed + SPEED_SLACK_MPS:
         violations.append(f"speed {peak_speed:.4f} m/s > max_speed {limits.max_speed:g}")
     if tick_speed.size < 2:
         return peak_speed, 0.0, 0.0, violations

@@ -7,20 +7,25 @@ optional and defaults to the UT AUTOmata simulator. `drive`, the ROS nodes and `
 
 from __future__ import annotations
 
+import math
 import tomllib
 from importlib import resources
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from f110nav.core.limits import Latency
+from f110nav.core.estimator import EstimatorConfig
+from f110nav.core.limits import Latency, MotionLimits
+from f110nav.core.navigation import Navigation
 from f110nav.core.speed_loop import RateLimited, speed_loop_from_dict
 from f110nav.errors import ConfigError
-from f110nav.sim.car import CarModel, OdometryErrors
+from f110nav.sim.car import CarModel, OdometryErrors, OdometryFaults
 
 _SECTIONS = {
     "car": {"max_speed", "max_curvature", "command_timeout", "step", "odom_rate"},
     "latency": {"sensor", "actuation"},
     "odometry": {"position_noise", "heading_noise", "speed_noise", "scale_error"},
+    "faults": set(OdometryFaults.__dataclass_fields__),
 }
 
 
@@ -65,6 +70,7 @@ def car_from_dict(data: dict[str, Any], *, where: str = "profile") -> CarModel:
             speed_loop=loop,
             latency=Latency(**sections["latency"]),
             odometry=OdometryErrors(**sections["odometry"]),
+            faults=OdometryFaults(**sections["faults"]),
             **sections["car"],
         )
     except ConfigError as error:
@@ -99,7 +105,14 @@ def car_to_toml(car: CarModel, *, description: str = "") -> str:
     ]
     for key in ("position_noise", "heading_noise", "speed_noise", "scale_error"):
         lines.append(f"{key} = {getattr(car.odometry, key)!r}")
+    changed = {k: v for k, v in vars(car.faults).items() if v != getattr(OdometryFaults(), k)}
+    if changed:
+        lines += ["", "[faults]"] + [f"{k} = {_toml_float(v)}" for k, v in changed.items()]
     return "\n".join(lines) + "\n"
+
+
+def _toml_float(value: float) -> str:
+    return "inf" if value == math.inf else repr(value)
 
 
 def _read(name_or_path: str) -> tuple[str, str]:
@@ -114,3 +127,43 @@ def _read(name_or_path: str) -> tuple[str, str]:
     if not preset.is_file():
         raise ConfigError("car", "a preset (" + ", ".join(preset_names()) + ") or a .toml file", name_or_path)
     return preset.read_text(encoding="utf-8"), name_or_path
+
+
+def estimator_config_for(car: CarModel) -> EstimatorConfig:
+    """What a car profile says about its odometry noise, as the estimator's assumptions.
+
+    Floors keep the filter from trusting a noise-free profile absolutely (a real car never is).
+    """
+    base = EstimatorConfig()
+    return replace(
+        base,
+        position_noise=max(car.odometry.position_noise, 0.0005),
+        speed_noise=max(car.odometry.speed_noise, 0.005),
+        speed_noise_floor=max(car.faults.speed_quantum / math.sqrt(12.0), 0.002),
+        stamp_jitter=max(car.faults.stamp_jitter / math.sqrt(3.0), 0.001),
+    )
+
+
+def navigation_for(
+    car: CarModel,
+    limits: MotionLimits,
+    control_rate: float,
+    *,
+    latency: Latency | None = None,
+    raw: bool = False,
+    **options: Any,
+) -> Navigation:
+    """A Navigation told what the profile knows: latency, speed loop, odometry scale and noise.
+
+    `latency` overrides the profile's (a controller that believes other values); `raw=True`
+    drives on raw odometry instead of the estimator. Other keywords go to Navigation.
+    """
+    return Navigation(
+        limits=limits,
+        latency=car.latency if latency is None else latency,
+        control_rate=control_rate,
+        speed_loop=car.controller_speed_loop(),
+        estimator=None if raw else estimator_config_for(car),
+        odometry_scale=1.0 + car.odometry.scale_error,
+        **options,
+    )

@@ -1,0 +1,279 @@
+"""State estimation along the arc: fuse odometry position, odometry speed and the commands.
+
+The commands are known exactly and the speed-loop model says what they do, so between messages
+the state is *predicted* through the commands in flight (the same prediction the controller uses
+to reach actuation time). Each odometry message then corrects it with a 2-state Kalman update
+over (position, speed). This is how the course's two speed estimates — commanded and measured —
+are reconciled: each is weighted by how much it is trusted.
+
+Robustness, all without I/O:
+- missing messages: the prediction simply runs longer (the controller's timeout still applies);
+- irregular rates and stamp jitter: the prediction uses each message's own time, and jitter is
+  position noise of |v| * jitter, added to the measurement noise;
+- outliers: a position innovation beyond the gate is rejected;
+- model bias: when the car comes to rest under zero commands, the position prior is forgotten
+  and the estimate becomes the average of the measurements at rest;
+- jumps and resets: two consecutive rejected messages that agree with *each other* mean the
+  odometry frame moved; the estimator reports a jump, and Navigation re-anchors its arc so that
+  progress stays continuous (no lurch).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+from f110nav.core.prediction import CommandHistory, predict
+from f110nav.core.speed_loop import SpeedLoop
+from f110nav.errors import ConfigError, require_range
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise the estimator assumes (what a car profile's [odometry] section says).
+
+    position_noise [m]: std of odometry position; speed_noise: relative std of odometry speed,
+    plus speed_noise_floor [m/s]; stamp_jitter [s]: std of stamp error; process_noise
+    [m/s per sqrt(s)]: how fast the model's speed may drift from the truth (unmodelled
+    dynamics); gate: innovations beyond this many standard deviations are outliers, and never
+    below min_gate [m].
+    """
+
+    position_noise: float = 0.002
+    speed_noise: float = 0.02
+    speed_noise_floor: float = 0.005
+    stamp_jitter: float = 0.003
+    process_noise: float = 0.05
+    gate: float = 6.0
+    min_gate: float = 0.05
+    regular_stamps: bool = True
+
+    def __post_init__(self) -> None:
+        checks = {
+            "position_noise": (1e-6, 1.0, "m"),
+            "speed_noise": (0.0, 1.0, ""),
+            "speed_noise_floor": (1e-6, 1.0, "m/s"),
+            "stamp_jitter": (0.0, 0.1, "s"),
+            "process_noise": (1e-6, 100.0, "m/s/sqrt(s)"),
+            "gate": (2.0, 100.0, "sigma"),
+            "min_gate": (0.0, 10.0, "m"),
+        }
+        for name, (low, high, unit) in checks.items():
+            value = require_range(f"estimator.{name}", getattr(self, name), low=low, high=high, unit=unit)
+            object.__setattr__(self, name, value)
+        if not isinstance(self.regular_stamps, bool):
+            raise ConfigError("estimator.regular_stamps", "true or false", self.regular_stamps)
+
+
+class StampClock:
+    """Recover a steady sampling clock from jittered stamps.
+
+    Many drivers sample at a fixed rate but stamp on receipt, so stamps jitter by milliseconds
+    while the samples do not; at 1 m/s, 10 ms of jitter is 10 mm of position noise. The clock
+    numbers the samples (a dropped message skips a number) and fits t = a + b * n by least
+    squares over the last `window` samples; the fitted time replaces the stamp. A stamp more
+    than half a period off the fit restarts it, so an irregular stream passes unchanged.
+    """
+
+    def __init__(self, *, window: int = 160, warmup: int = 8) -> None:
+        self._window = window
+        self._warmup = warmup
+        self._n: list[int] = []
+        self._t: list[float] = []
+        self._fit: tuple[float, float] | None = None  # (a [s], b = period [s])
+
+    @property
+    def residual_factor(self) -> float:
+        """How much of the stamps' jitter is left in the smoothed times (1: all of it)."""
+        if self._fit is None:
+            return 1.0
+        return min(1.0, 2.0 / math.sqrt(len(self._n)))
+
+    def correct(self, stamp: float) -> float:
+        """The smoothed sample time [s] for a message stamped `stamp` [s]."""
+        if not self._n:
+            self._n, self._t = [0], [stamp]
+            return stamp
+        if self._fit is None:
+            period = (stamp - self._t[0]) / len(self._n)
+            index = len(self._n)
+        else:
+            a, period = self._fit
+            index = round((stamp - a) / period)
+            if index <= self._n[-1] or abs(stamp - (a + period * index)) > 0.5 * period:
+                self._n, self._t, self._fit = [0], [stamp], None  # not a steady stream (now)
+                return stamp
+        self._n.append(index)
+        self._t.append(stamp)
+        if len(self._n) > self._window:
+            del self._n[0], self._t[0]
+        if len(self._n) < self._warmup or period <= 0.0:
+            return stamp
+        self._fit = _line_fit(self._n, self._t)
+        a, b = self._fit
+        return a + b * index
+
+
+def _line_fit(xs: list[int], ys: list[float]) -> tuple[float, float]:
+    """Least-squares y = a + b x."""
+    count = len(xs)
+    mx = sum(xs) / count
+    my = sum(ys) / count
+    sxx = sum((x - mx) ** 2 for x in xs)
+    sxy = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True))
+    b = sxy / sxx
+    return my - b * mx, b
+
+
+#: Below this predicted speed [m/s], under zero commands, the car is at rest.
+_RESTING_SPEED = 1e-3
+#: Process noise [m/s per sqrt(s)] while the car follows commands we did not send.
+_UNKNOWN_INPUT_NOISE = 3.0
+#: Position std [m] assumed when the car comes to rest (the prior is forgotten).
+_FORGET_STD = 0.02
+
+
+class Verdict(StrEnum):
+    """What became of one odometry message."""
+
+    ACCEPTED = "accepted"
+    OUTLIER = "outlier"  # rejected: too far from the prediction
+    JUMP = "jump"  # the odometry frame jumped; re-anchor at `jump_position`
+
+
+@dataclass(frozen=True)
+class Estimate:
+    time: float  # s, the measurement time the estimate refers to
+    position: float  # m along the arc
+    speed: float  # m/s
+    position_std: float  # m
+    speed_std: float  # m/s
+
+
+class ArcEstimator:
+    """Kalman filter over (position along the arc, speed), predicting through the commands."""
+
+    def __init__(self, config: EstimatorConfig, loop: SpeedLoop) -> None:
+        self.config = config
+        self._loop = loop
+        self._t: float | None = None
+        self._s = 0.0
+        self._v = 0.0
+        # covariance [[pss, psv], [psv, pvv]]
+        self._pss = self._psv = self._pvv = 0.0
+        self._pending: tuple[float, float] | None = None  # last outlier: (time, measured position)
+        self._clock = StampClock() if config.regular_stamps else None
+        self._resting = False
+        self.jump_position = 0.0  # m: where the car is (estimated) when a jump is reported
+        self.jump_size = 0.0  # m: measured minus predicted position at the jump
+
+    @property
+    def initialised(self) -> bool:
+        return self._t is not None
+
+    def estimate(self) -> Estimate:
+        return Estimate(
+            time=self._t if self._t is not None else math.nan,
+            position=self._s,
+            speed=self._v,
+            position_std=math.sqrt(max(self._pss, 0.0)),
+            speed_std=math.sqrt(max(self._pvv, 0.0)),
+        )
+
+    def shift(self, offset: float) -> None:
+        """Move the position coordinate by `offset` [m] (a new arc reference)."""
+        self._s += offset
+        if self._pending is not None:
+            self._pending = (self._pending[0], self._pending[1] + offset)
+
+    def smooth_time(self, time: float) -> float:
+        """The measurement time [s] to use for a message whose stamp gives `time` [s]."""
+        return time if self._clock is None else self._clock.correct(time)
+
+    def update(self, time: float, position: float, speed: float, history: CommandHistory) -> Verdict:
+        """Take one measurement of position [m] and speed [m/s] made at `time` [s]."""
+        cfg = self.config
+        r_ss, r_vv = self._measurement_noise(speed)
+        if self._t is None:
+            self._t, self._s, self._v = time, position, speed
+            self._pss, self._psv, self._pvv = r_ss, 0.0, r_vv
+            return Verdict.ACCEPTED
+        previous = self._t
+        s_pred, v_pred = self._predict_to(time, history)
+        resting = abs(v_pred) <= _RESTING_SPEED and history.all_zero_since(previous)
+        if resting and not self._resting:
+            # The car has come to rest under zero commands: whatever bias the model left in the
+            # position is forgotten, and from here on the estimate averages measurements.
+            self._pss, self._psv = max(self._pss, _FORGET_STD**2), 0.0
+        self._resting = resting
+        innovation = position - s_pred
+        gate = max(cfg.gate * math.sqrt(self._pss + r_ss), cfg.min_gate)
+        if abs(innovation) > gate:
+            pending = self._pending
+            self._pending = (time, position - s_pred)
+            if pending is not None and abs((position - s_pred) - pending[1]) <= gate:
+                # Two rejected messages agree with each other: the frame moved, not the car.
+                self._pending = None
+                self.jump_position = s_pred
+                self.jump_size = innovation
+                return Verdict.JUMP
+            return Verdict.OUTLIER
+        self._pending = None
+        self._correct(position - s_pred, speed - v_pred, r_ss, r_vv)
+        return Verdict.ACCEPTED
+
+    # -- internals ------------------------------------------------------------------------
+    def _measurement_noise(self, speed: float) -> tuple[float, float]:
+        cfg = self.config
+        jitter = cfg.stamp_jitter
+        if self._clock is not None:
+            jitter *= self._clock.residual_factor  # what is left of it after smoothing
+        r_ss = cfg.position_noise**2 + (abs(speed) * jitter) ** 2
+        r_vv = (cfg.speed_noise * abs(speed)) ** 2 + cfg.speed_noise_floor**2
+        return r_ss, r_vv
+
+    def _predict_to(self, time: float, history: CommandHistory) -> tuple[float, float]:
+        """Propagate mean and covariance from the last estimate to `time` (in place)."""
+        assert self._t is not None
+        dt = max(time - self._t, 0.0)
+        s0, v0 = self._s, self._v
+        s1, v1 = predict(position=s0, speed=v0, measured_at=self._t, until=time, history=history, loop=self._loop)
+        # Linearise the model in the speed (finite difference): F = [[1, g], [0, phi]].
+        eps = 1e-4
+        s_eps, v_eps = predict(
+            position=s0, speed=v0 + eps, measured_at=self._t, until=time, history=history, loop=self._loop
+        )
+        g = (s_eps - s1) / eps
+        phi = (v_eps - v1) / eps
+        pss, psv, pvv = self._pss, self._psv, self._pvv
+        # Unmodelled dynamics show while the speed changes; at rest under zero commands the
+        # model is exact, so averaging many measurements there is right.
+        change = abs(v1 - v0) / max(dt, 1e-3)  # m/s^2 over the interval
+        activity = min(1.0, 0.02 + change / 4.0 + abs(v1) / 4.0)
+        q = self.config.process_noise**2 * activity
+        if not history.known_at(self._t):
+            # Someone else is driving (no command of ours in effect): the model only guesses
+            # that the speed holds, so the measurements must lead.
+            q = max(q, _UNKNOWN_INPUT_NOISE**2)
+        self._pss = pss + 2 * g * psv + g * g * pvv + q * dt**3 / 3.0
+        self._psv = phi * (psv + g * pvv) + q * dt**2 / 2.0
+        self._pvv = phi * phi * pvv + q * dt
+        self._t, self._s, self._v = time, s1, v1
+        return s1, v1
+
+    def _correct(self, y_s: float, y_v: float, r_ss: float, r_vv: float) -> None:
+        pss, psv, pvv = self._pss, self._psv, self._pvv
+        a, b, d = pss + r_ss, psv, pvv + r_vv  # S = P + R (symmetric)
+        det = a * d - b * b
+        # K = P S^-1
+        k11 = (pss * d - psv * b) / det
+        k12 = (psv * a - pss * b) / det
+        k21 = (psv * d - pvv * b) / det
+        k22 = (pvv * a - psv * b) / det
+        self._s += k11 * y_s + k12 * y_v
+        self._v += k21 * y_s + k22 * y_v
+        # P = (I - K) P
+        self._pss = (1 - k11) * pss - k12 * psv
+        self._psv = (1 - k11) * psv - k12 * pvv
+        self._pvv = -k21 * psv + (1 - k22) * pvv
