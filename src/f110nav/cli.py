@@ -6,6 +6,7 @@ Bad values end in one line naming the option and its allowed range, exit code 2,
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -14,13 +15,13 @@ from typing import Annotated, NoReturn
 import typer
 from rich.console import Console
 
-from f110nav.baselines import SeedCheckpoint11
+from f110nav.baselines import SeedCheckpoint11, SeedCheckpoint12
 from f110nav.core.limits import Latency, MotionLimits
-from f110nav.core.navigation import Controller, Navigation, validate_goal
+from f110nav.core.navigation import Controller, validate_goal
 from f110nav.errors import ConfigError
 from f110nav.sim.car import CarModel
 from f110nav.sim.closed_loop import run_drive
-from f110nav.sim.presets import load_car
+from f110nav.sim.presets import load_car, navigation_for
 
 app = typer.Typer(
     help="Time-optimal 1-D driving for F1/10 cars: simulate, benchmark, run on ROS 2.",
@@ -42,8 +43,24 @@ _OPTION_OF = {
     "distance": "DISTANCE",
     "curvature": "--curvature",
     "car": "--car",
+    "odometry.position_noise": "--position-noise",
+    "odometry.speed_noise": "--speed-noise",
+    "odometry.scale_error": "--scale-error",
+    "faults.drop_rate": "--drop-rate",
+    "faults.burst_rate": "--burst-rate",
+    "faults.stamp_jitter": "--jitter",
+    "faults.duplicate_rate": "--duplicate-rate",
+    "faults.reorder_rate": "--reorder-rate",
+    "faults.speed_quantum": "--speed-quantum",
+    "faults.jump_time": "--jump",
+    "faults.jump_x": "--jump",
+    "faults.jump_y": "--jump",
+    "faults.jump_theta": "--jump",
+    "faults.stall_time": "--stall",
+    "faults.stall_duration": "--stall",
 }
-_CONTROLLERS = ("f110nav", "seed-1.1")
+_CONTROLLERS = ("f110nav", "seed-1.1", "seed-1.2")
+_FAULTS = "Odometry errors and faults (override the car profile)"
 
 
 def fail(message: str) -> NoReturn:
@@ -87,8 +104,44 @@ def drive(
     car: Annotated[
         str, typer.Option(help="Car preset (ut-automata, real-car) or a profile .toml file.")
     ] = "ut-automata",
-    controller: Annotated[str, typer.Option(help="Controller: f110nav or seed-1.1 (the course baseline).")] = "f110nav",
+    controller: Annotated[
+        str, typer.Option(help="Controller: f110nav, or the course baselines seed-1.1 and seed-1.2.")
+    ] = "f110nav",
+    raw: Annotated[bool, typer.Option("--raw", help="f110nav on raw odometry (no state estimator).")] = False,
     seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
+    position_noise: Annotated[
+        float | None, typer.Option(help="Odometry position noise std [m].", rich_help_panel=_FAULTS)
+    ] = None,
+    speed_noise: Annotated[
+        float | None, typer.Option(help="Odometry speed noise, relative std.", rich_help_panel=_FAULTS)
+    ] = None,
+    scale_error: Annotated[
+        float | None, typer.Option(help="Odometry scale error (0.025: 2.5 % long).", rich_help_panel=_FAULTS)
+    ] = None,
+    drop_rate: Annotated[
+        float | None, typer.Option(help="Fraction of odometry messages lost.", rich_help_panel=_FAULTS)
+    ] = None,
+    burst_rate: Annotated[
+        float | None, typer.Option(help="Chance per message of a 0.2 s loss burst.", rich_help_panel=_FAULTS)
+    ] = None,
+    jitter: Annotated[
+        float | None, typer.Option(help="Odometry stamps off by up to +-this [s].", rich_help_panel=_FAULTS)
+    ] = None,
+    duplicate_rate: Annotated[
+        float | None, typer.Option(help="Fraction of messages sent twice.", rich_help_panel=_FAULTS)
+    ] = None,
+    reorder_rate: Annotated[
+        float | None, typer.Option(help="Fraction of messages out of order.", rich_help_panel=_FAULTS)
+    ] = None,
+    speed_quantum: Annotated[
+        float | None, typer.Option(help="Odometry speed rounded to this [m/s].", rich_help_panel=_FAULTS)
+    ] = None,
+    jump: Annotated[
+        str | None, typer.Option(help="Odometry jumps: 'T,DX[,DY[,DTHETA]]' [s, m, m, rad].", rich_help_panel=_FAULTS)
+    ] = None,
+    stall: Annotated[
+        str | None, typer.Option(help="Odometry stalls: 'T,DURATION' [s, s].", rich_help_panel=_FAULTS)
+    ] = None,
     plot: Annotated[Path, typer.Option(help="Where to write the plot (PNG, SVG or PDF).")] = Path("drive.png"),
     no_plot: Annotated[bool, typer.Option("--no-plot", help="Do not write a plot.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
@@ -101,6 +154,20 @@ def drive(
     except ConfigError as error:
         _config_error(error, car_file=True)
     try:
+        profile = _with_faults(
+            profile,
+            odometry={"position_noise": position_noise, "speed_noise": speed_noise, "scale_error": scale_error},
+            faults={
+                "drop_rate": drop_rate,
+                "burst_rate": burst_rate,
+                "stamp_jitter": jitter,
+                "duplicate_rate": duplicate_rate,
+                "reorder_rate": reorder_rate,
+                "speed_quantum": speed_quantum,
+                **_pairs("--jump", jump, ("jump_time", "jump_x", "jump_y", "jump_theta"), need=2),
+                **_pairs("--stall", stall, ("stall_time", "stall_duration"), need=2),
+            },
+        )
         car_model = _car_with_latency(profile, sensor_latency, actuation_latency)
         limits = MotionLimits(
             max_speed=max_speed, max_accel=max_accel, max_decel=max_decel, max_curvature=car_model.max_curvature
@@ -117,7 +184,7 @@ def drive(
         _config_error(error, assumed=True)
     try:
         result = run_drive(
-            _controller(controller, limits, assumed, rate, car_model),
+            _controller(controller, limits, assumed, rate, car_model, raw=raw),
             car_model,
             distance=distance,
             curvature=curvature,
@@ -153,10 +220,34 @@ def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | No
     return replace(car, latency=latency)
 
 
-def _controller(name: str, limits: MotionLimits, latency: Latency, rate: float, car: CarModel) -> Controller:
+def _controller(
+    name: str, limits: MotionLimits, latency: Latency, rate: float, car: CarModel, *, raw: bool = False
+) -> Controller:
     if name == "seed-1.1":
         return SeedCheckpoint11(limits, latency, control_rate=rate)
-    return Navigation(limits=limits, latency=latency, control_rate=rate, speed_loop=car.controller_speed_loop())
+    if name == "seed-1.2":
+        return SeedCheckpoint12(limits, latency, control_rate=rate)
+    return navigation_for(car, limits, rate, latency=latency, raw=raw)
+
+
+def _with_faults(car: CarModel, *, odometry: dict[str, float | None], faults: dict[str, float | None]) -> CarModel:
+    """The profile with the odometry errors and faults given on the command line."""
+    odo = {k: v for k, v in odometry.items() if v is not None}
+    flt = {k: v for k, v in faults.items() if v is not None}
+    return replace(car, odometry=replace(car.odometry, **odo), faults=replace(car.faults, **flt))
+
+
+def _pairs(option: str, text: str | None, names: tuple[str, ...], *, need: int) -> dict[str, float]:
+    """Parse 'A,B[,C...]' into the named fields (at least `need` numbers)."""
+    if text is None:
+        return {}
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        fail(f"{option} must be {need} to {len(names)} comma-separated numbers ({', '.join(names)}), got {text!r}")
+    if not need <= len(values) <= len(names):
+        fail(f"{option} must be {need} to {len(names)} comma-separated numbers ({', '.join(names)}), got {text!r}")
+    return dict(zip(names, values, strict=False))
 
 
 def _write_plot(result: object, limits: MotionLimits, path: Path, title: str) -> str:
@@ -181,6 +272,7 @@ _CLICK_ERROR: type[Exception] = next(c for c in typer.BadParameter.__mro__ if c.
 
 def main() -> None:
     """Console entry point: click's usage errors become one line too."""
+    logging.basicConfig(level=logging.WARNING, format="warning: %(message)s")
     try:
         code = app(standalone_mode=False)
     except typer.Exit as done:

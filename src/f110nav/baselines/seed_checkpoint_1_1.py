@@ -24,10 +24,10 @@ from f110nav.core.navigation import DriveCommand, NavStatus, Phase
 LATENCY_TERM_S = 0.1
 
 
-class SeedCheckpoint11:
-    """Checkpoint 1.1's algorithm with the `Navigation` interface (latency argument ignored)."""
+class SeedController:
+    """What the course's controllers share: the `Navigation` interface around `_control`."""
 
-    def __init__(self, limits: MotionLimits, latency: Latency | None = None, control_rate: float = 20.0) -> None:
+    def __init__(self, limits: MotionLimits, control_rate: float = 20.0) -> None:
         self.limits = limits
         self.period = 1.0 / validate_control_rate(control_rate)
         self._target = 0.0
@@ -36,7 +36,6 @@ class SeedCheckpoint11:
         self._start: tuple[float, float] | None = None
         self._loc: tuple[float, float] | None = None
         self._speed = 0.0
-        self._stamp = -math.inf
         self._output = 0.0
         self._braking = False
         self._active = False
@@ -58,7 +57,6 @@ class SeedCheckpoint11:
     ) -> bool:
         self._loc = (float(loc[0]), float(loc[1]))
         self._speed = math.hypot(float(vel[0]), float(vel[1]))
-        self._stamp = stamp
         if self._active and self._start is None:
             self._start = self._loc
         return True
@@ -74,6 +72,30 @@ class SeedCheckpoint11:
     def run(self, now: float) -> DriveCommand:
         if not self._active or self._loc is None or self._start is None:
             return DriveCommand(0.0, self._curvature)
+        self._output, phase, position = self._control()
+        if self._braking and self._output == 0.0 and self._speed < 0.01:
+            self._done = True
+            phase = Phase.DONE
+        sign = self._sign
+        self._status = NavStatus(
+            phase, "", sign * self._target, self._curvature, sign * position, sign * position,
+            sign * self._speed, sign * (self._target - position), sign * self._output, self._done, 0,
+        )  # fmt: skip
+        return DriveCommand(sign * self._output, self._curvature)
+
+    def _control(self) -> tuple[float, Phase, float]:
+        """(new output speed [m/s], phase, position [m]) for this cycle."""
+        raise NotImplementedError
+
+
+class SeedCheckpoint11(SeedController):
+    """Checkpoint 1.1's algorithm with the `Navigation` interface (latency argument ignored)."""
+
+    def __init__(self, limits: MotionLimits, latency: Latency | None = None, control_rate: float = 20.0) -> None:
+        super().__init__(limits, control_rate)
+
+    def _control(self) -> tuple[float, Phase, float]:
+        assert self._loc is not None and self._start is not None
         lim = self.limits
         dt = self.period
         position = math.dist(self._loc, self._start)  # X0: straight-line distance
@@ -86,27 +108,6 @@ class SeedCheckpoint11:
             remaining = max(0.0, self._target - position)
             if remaining > 0.0:
                 decel = -(speed**2) / (2.0 * remaining)
-                self._output = max(0.0, speed + decel * dt)
-            else:
-                self._output = 0.0
-            phase = Phase.BRAKE
-        else:
-            self._output = min(lim.max_speed, self._output + lim.max_accel * dt)
-            phase = Phase.ACCELERATE
-        if self._braking and self._output == 0.0 and speed < 0.01:
-            self._done = True
-            phase = Phase.DONE
-        self._status = NavStatus(
-            phase,
-            "",
-            self._sign * self._target,
-            self._curvature,
-            self._sign * position,
-            self._sign * next_position,
-            self._sign * speed,
-            self._sign * (self._target - next_position),
-            self._sign * self._output,
-            self._done,
-            0,
-        )
-        return DriveCommand(self._sign * self._output, self._curvature)
+                return max(0.0, speed + decel * dt), Phase.BRAKE, position
+            return 0.0, Phase.BRAKE, position
+        return min(lim.max_speed, self._output + lim.max_accel * dt), Phase.ACCELERATE, position

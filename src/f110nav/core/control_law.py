@@ -61,11 +61,16 @@ class StepPlan:
         return self.loop.propagate(v0, u, self.period)[1]
 
     def reachable(self, v0: float) -> tuple[float, float]:
-        """Lowest and highest period-end speeds [m/s] allowed from v0."""
-        hi = _rise(v0, self.up, self.down)
-        lo = -_rise(-v0, self.up, self.down)
-        hi = max(min(hi, self.max_speed), lo)
-        lo = min(max(lo, -self.max_speed), hi)
+        """Lowest and highest period-end speeds [m/s] allowed from v0.
+
+        The speed limit is a hard cap: a car found above it (pushed, or the limit lowered) is
+        commanded back to it at once rather than braked gently from above it.
+        """
+        cap = self.max_speed
+        hi = min(_rise(v0, self.up, self.down), cap)
+        lo = max(-_rise(-v0, self.up, self.down), -cap)
+        if lo > hi:  # over the limit: both ends at the cap on the side the car is on
+            lo = hi = math.copysign(cap, v0)
         return lo, hi
 
     def stop_position(self, v0: float, v1: float) -> float:

@@ -13,7 +13,7 @@ Robustness, all without I/O:
 - outliers: a position innovation beyond the gate is rejected;
 - model bias: when the car comes to rest under zero commands, the position prior is forgotten
   and the estimate becomes the average of the measurements at rest;
-- jumps and resets: two consecutive rejected messages that agree with *each other* mean the
+- jumps and resets: consecutive rejected messages that agree with *each other* mean the
   odometry frame moved; the estimator reports a jump, and Navigation re-anchors its arc so that
   progress stays continuous (no lurch).
 """
@@ -21,6 +21,7 @@ Robustness, all without I/O:
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -46,7 +47,7 @@ class EstimatorConfig:
     stamp_jitter: float = 0.003
     process_noise: float = 0.05
     gate: float = 6.0
-    min_gate: float = 0.05
+    min_gate: float = 0.02
     regular_stamps: bool = True
 
     def __post_init__(self) -> None:
@@ -72,62 +73,80 @@ class StampClock:
     Many drivers sample at a fixed rate but stamp on receipt, so stamps jitter by milliseconds
     while the samples do not; at 1 m/s, 10 ms of jitter is 10 mm of position noise. The clock
     numbers the samples (a dropped message skips a number) and fits t = a + b * n by least
-    squares over the last `window` samples; the fitted time replaces the stamp. A stamp more
-    than half a period off the fit restarts it, so an irregular stream passes unchanged.
+    squares over the last `window` samples (running sums: O(1) per message); the fitted time
+    replaces the stamp. A stamp more than half a period off the fit restarts it, so an irregular
+    stream passes unchanged.
     """
 
-    def __init__(self, *, window: int = 160, warmup: int = 8) -> None:
+    def __init__(self, *, window: int = 400, warmup: int = 8) -> None:
         self._window = window
         self._warmup = warmup
-        self._n: list[int] = []
-        self._t: list[float] = []
-        self._fit: tuple[float, float] | None = None  # (a [s], b = period [s])
+        self._reset(None)
+
+    def _reset(self, stamp: float | None) -> None:
+        self._origin = 0.0 if stamp is None else stamp  # s, stamps are kept relative to it
+        self._points: deque[tuple[int, float]] = deque()
+        self._sums = [0.0, 0.0, 0.0, 0.0]  # sum n, sum t, sum n^2, sum n t
+        self._fit: tuple[float, float] | None = None  # (a [s from origin], b = period [s])
+        if stamp is not None:
+            self._add(0, 0.0)
 
     @property
     def residual_factor(self) -> float:
         """How much of the stamps' jitter is left in the smoothed times (1: all of it)."""
         if self._fit is None:
             return 1.0
-        return min(1.0, 2.0 / math.sqrt(len(self._n)))
+        return min(1.0, 2.0 / math.sqrt(len(self._points)))
 
     def correct(self, stamp: float) -> float:
         """The smoothed sample time [s] for a message stamped `stamp` [s]."""
-        if not self._n:
-            self._n, self._t = [0], [stamp]
+        if not self._points:
+            self._reset(stamp)
             return stamp
+        t = stamp - self._origin
+        last_n = self._points[-1][0]
         if self._fit is None:
-            period = (stamp - self._t[0]) / len(self._n)
-            index = len(self._n)
+            index = last_n + 1
         else:
             a, period = self._fit
-            index = round((stamp - a) / period)
-            if index <= self._n[-1] or abs(stamp - (a + period * index)) > 0.5 * period:
-                self._n, self._t, self._fit = [0], [stamp], None  # not a steady stream (now)
+            index = round((t - a) / period)
+            if index <= last_n or abs(t - (a + period * index)) > 0.5 * period:
+                self._reset(stamp)  # not a steady stream (now)
                 return stamp
-        self._n.append(index)
-        self._t.append(stamp)
-        if len(self._n) > self._window:
-            del self._n[0], self._t[0]
-        if len(self._n) < self._warmup or period <= 0.0:
+        self._add(index, t)
+        if len(self._points) > self._window:
+            n_old, t_old = self._points.popleft()
+            self._accumulate(n_old, t_old, -1.0)
+        if len(self._points) < self._warmup:
             return stamp
-        self._fit = _line_fit(self._n, self._t)
-        a, b = self._fit
-        return a + b * index
+        count = len(self._points)
+        sn, st, snn, snt = self._sums
+        sxx = snn - sn * sn / count
+        if sxx <= 0.0:
+            return stamp
+        b = (snt - sn * st / count) / sxx
+        if b <= 0.0:
+            self._reset(stamp)
+            return stamp
+        self._fit = ((st - b * sn) / count, b)
+        return self._origin + self._fit[0] + b * index
 
+    def _add(self, index: int, t: float) -> None:
+        self._points.append((index, t))
+        self._accumulate(index, t, 1.0)
 
-def _line_fit(xs: list[int], ys: list[float]) -> tuple[float, float]:
-    """Least-squares y = a + b x."""
-    count = len(xs)
-    mx = sum(xs) / count
-    my = sum(ys) / count
-    sxx = sum((x - mx) ** 2 for x in xs)
-    sxy = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True))
-    b = sxy / sxx
-    return my - b * mx, b
+    def _accumulate(self, n: int, t: float, sign: float) -> None:
+        sums = self._sums
+        sums[0] += sign * n
+        sums[1] += sign * t
+        sums[2] += sign * n * n
+        sums[3] += sign * n * t
 
 
 #: Below this predicted speed [m/s], under zero commands, the car is at rest.
 _RESTING_SPEED = 1e-3
+#: Consecutive outliers with one offset that make a jump (the first ones are rejected).
+_JUMP_MESSAGES = 3
 #: Process noise [m/s per sqrt(s)] while the car follows commands we did not send.
 _UNKNOWN_INPUT_NOISE = 3.0
 #: Position std [m] assumed when the car comes to rest (the prior is forgotten).
@@ -162,7 +181,7 @@ class ArcEstimator:
         self._v = 0.0
         # covariance [[pss, psv], [psv, pvv]]
         self._pss = self._psv = self._pvv = 0.0
-        self._pending: tuple[float, float] | None = None  # last outlier: (time, measured position)
+        self._pending: list[float] = []  # innovations [m] of the consecutive outliers so far
         self._clock = StampClock() if config.regular_stamps else None
         self._resting = False
         self.jump_position = 0.0  # m: where the car is (estimated) when a jump is reported
@@ -184,8 +203,6 @@ class ArcEstimator:
     def shift(self, offset: float) -> None:
         """Move the position coordinate by `offset` [m] (a new arc reference)."""
         self._s += offset
-        if self._pending is not None:
-            self._pending = (self._pending[0], self._pending[1] + offset)
 
     def smooth_time(self, time: float) -> float:
         """The measurement time [s] to use for a message whose stamp gives `time` [s]."""
@@ -211,15 +228,18 @@ class ArcEstimator:
         gate = max(cfg.gate * math.sqrt(self._pss + r_ss), cfg.min_gate)
         if abs(innovation) > gate:
             pending = self._pending
-            self._pending = (time, position - s_pred)
-            if pending is not None and abs((position - s_pred) - pending[1]) <= gate:
-                # Two rejected messages agree with each other: the frame moved, not the car.
-                self._pending = None
-                self.jump_position = s_pred
-                self.jump_size = innovation
+            if pending and abs(innovation - sum(pending) / len(pending)) > gate:
+                pending = []  # not the same offset: a new outlier
+            self._pending = [*pending, innovation]
+            if len(self._pending) >= _JUMP_MESSAGES:
+                # Rejected messages agree with each other: the frame moved, not the car. Their
+                # mean offset is the jump (averaging the noise of a single message out).
+                self.jump_size = sum(self._pending) / len(self._pending)
+                self.jump_position = position - self.jump_size
+                self._pending = []
                 return Verdict.JUMP
             return Verdict.OUTLIER
-        self._pending = None
+        self._pending = []
         self._correct(position - s_pred, speed - v_pred, r_ss, r_vv)
         return Verdict.ACCEPTED
 

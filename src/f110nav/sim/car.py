@@ -63,7 +63,8 @@ class OdometryFaults:
     of losses starts, lasting burst_length [s]; stamp_jitter [s]: stamps off by up to +-this
     (uniform); duplicate_rate / reorder_rate: fraction of messages sent twice / swapped with the
     next one; speed_quantum [m/s]: reported speed rounded to this step; jump_time [s] with
-    jump_x, jump_y [m], jump_theta [rad]: the odometry frame jumps once by this much; stall_time
+    jump_x, jump_y [m] (forward, left in the car's frame) and jump_theta [rad]: the odometry
+    jumps once by this much; stall_time
     [s] and stall_duration [s]: no messages at all in that window.
     """
 
@@ -287,9 +288,11 @@ class CarSimulator:
         rng = self._rng
         now = self.time
         if not self._jumped and now >= faults.jump_time:
+            # The jump is given in the car's frame: jump_x forward along the path, jump_y left.
             self._jumped = True
-            self._ox += faults.jump_x
-            self._oy += faults.jump_y
+            c, s = math.cos(self._otheta), math.sin(self._otheta)
+            self._ox += c * faults.jump_x - s * faults.jump_y
+            self._oy += s * faults.jump_x + c * faults.jump_y
             self._otheta += faults.jump_theta
         scale = 1.0 + errors.scale_error
         x, y, theta = self._ox, self._oy, self._otheta

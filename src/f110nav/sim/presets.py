@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from importlib import resources
 from dataclasses import replace
+from importlib import resources
 from pathlib import Path
 from typing import Any
 

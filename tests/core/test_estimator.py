@@ -1,0 +1,159 @@
+"""The estimator and Navigation on faulty odometry: gaps, stalls, jumps, jitter, fuzz."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from f110nav import Latency, MotionLimits, Navigation, Phase
+from f110nav.core.estimator import ArcEstimator, EstimatorConfig, StampClock, Verdict
+from f110nav.core.prediction import CommandHistory
+from f110nav.core.speed_loop import Ideal
+from f110nav.sim import OdometryErrors, OdometryFaults, load_car, navigation_for, run_drive
+
+LIMITS = MotionLimits(1.0, 4.0, 4.0)
+
+
+def noisy_real_car(**faults: float) -> object:
+    return load_car("real-car").with_changes(
+        odometry=OdometryErrors(position_noise=0.002, heading_noise=0.002, speed_noise=0.02, scale_error=0.025),
+        faults=OdometryFaults(**faults),
+    )
+
+
+def test_stamp_clock_removes_jitter_from_a_steady_stream() -> None:
+    rng = np.random.default_rng(0)
+    clock = StampClock()
+    errors = []
+    for k in range(400):
+        if rng.random() < 0.05:
+            continue  # dropped
+        true = 3.0 + 0.025 * k
+        smoothed = clock.correct(true + rng.uniform(-0.01, 0.01))
+        if k > 100:
+            errors.append(smoothed - true)
+    assert np.std(errors) < 0.0015  # from 5.8 ms of jitter
+
+
+def test_stamp_clock_passes_an_irregular_stream_through() -> None:
+    clock = StampClock()
+    stamps = np.cumsum(np.random.default_rng(1).uniform(0.005, 0.06, size=60))
+    out = [clock.correct(t) for t in stamps]
+    assert np.max(np.abs(np.array(out[10:]) - stamps[10:])) < 0.06
+
+
+def test_estimator_rejects_an_outlier_and_reports_a_jump() -> None:
+    history = CommandHistory(horizon=5.0)
+    history.record(0.0, 1.0)
+    est = ArcEstimator(EstimatorConfig(regular_stamps=False), Ideal())
+    for k in range(20):
+        t = 0.025 * k
+        assert est.update(t, 1.0 * t, 1.0, history) is Verdict.ACCEPTED
+    assert est.update(0.5, 0.5 + 0.4, 1.0, history) is Verdict.OUTLIER  # a single wild value
+    assert est.update(0.525, 0.525, 1.0, history) is Verdict.ACCEPTED
+    assert est.update(0.55, 0.55 + 1.0, 1.0, history) is Verdict.OUTLIER
+    assert est.update(0.575, 0.575 + 1.0, 1.0, history) is Verdict.OUTLIER
+    assert est.update(0.6, 0.6 + 1.0, 1.0, history) is Verdict.JUMP  # three that agree: a jump
+    assert est.jump_size == pytest.approx(1.0, abs=1e-3)
+    assert est.jump_position == pytest.approx(0.6, abs=1e-3)
+
+
+def test_estimator_beats_raw_odometry_on_a_noisy_car() -> None:
+    car = noisy_real_car(drop_rate=0.05, stamp_jitter=0.01)
+    errors: dict[bool, list[float]] = {True: [], False: []}
+    for seed in range(12):
+        for raw in (False, True):
+            nav = navigation_for(car, LIMITS, 20.0, raw=raw)  # type: ignore[arg-type]
+            result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0, seed=seed)  # type: ignore[arg-type]
+            errors[raw].append(abs(result.final_error_m))
+            if not raw:
+                assert result.completed
+    assert float(np.percentile(errors[False], 90)) <= 3e-3
+    assert np.median(errors[False]) < np.median(errors[True])
+
+
+def test_a_half_second_gap_mid_drive_does_not_overshoot() -> None:
+    car = noisy_real_car(stall_time=1.0, stall_duration=0.5)
+    nav = navigation_for(car, LIMITS, 20.0)  # type: ignore[arg-type]
+    result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0, seed=3)  # type: ignore[arg-type]
+    assert "stale" in result.control.phase
+    assert result.travel.max() <= 2.0 + 3e-3
+    assert result.completed and abs(result.final_error_m) <= 3e-3
+
+
+def test_a_stalled_stream_stops_the_car_in_time_and_the_drive_resumes() -> None:
+    car = load_car("ut-automata").with_changes(faults=OdometryFaults(stall_time=0.8, stall_duration=1.0))
+    nav = navigation_for(car, LIMITS, 20.0)
+    result = run_drive(nav, car, distance=3.0, limits=LIMITS, control_rate=20.0)
+    ctl = result.control
+    last_message = 0.8 - 0.025  # newest odometry before the stall
+    zero_from = next(t for t, p in zip(ctl.t, ctl.phase, strict=True) if p == "stale")
+    assert zero_from - last_message <= 0.25 + 0.05 + 1e-9  # within the timeout (+ one period)
+    stale = [v for v, p in zip(ctl.velocity, ctl.phase, strict=True) if p == "stale"]
+    assert stale and all(v == 0.0 for v in stale)
+    assert result.completed and abs(result.final_error_m) <= 1e-3  # resumed and finished
+
+
+def test_a_one_metre_jump_is_absorbed_without_a_lurch(caplog: pytest.LogCaptureFixture) -> None:
+    car = load_car("real-car").with_changes(faults=OdometryFaults(jump_time=1.0, jump_x=1.0))
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        nav = navigation_for(car, LIMITS, 20.0)
+        result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0, seed=1)
+    assert nav.jumps == 1
+    assert any("jumped" in r.getMessage() for r in caplog.records)
+    # No lurch: the commands are those of the same drive without the jump, within noise.
+    calm_car = load_car("real-car")
+    calm = run_drive(
+        navigation_for(calm_car, LIMITS, 20.0), calm_car, distance=2.0, limits=LIMITS, control_rate=20.0, seed=1
+    )
+    n = min(len(calm.control.velocity), len(result.control.velocity))
+    assert np.max(np.abs(np.subtract(calm.control.velocity[:n], result.control.velocity[:n]))) < 0.05
+    assert not [v for v in result.violations if "accel" in v or "decel" in v]
+    assert abs(result.final_error_m) <= 3e-3
+    # The raw path, for contrast, takes the jump at face value.
+    raw = run_drive(navigation_for(car, LIMITS, 20.0, raw=True), car, distance=2.0, limits=LIMITS, control_rate=20.0)
+    assert abs(raw.final_error_m) > 0.1
+
+
+odometry = st.fixed_dictionaries(
+    {
+        "x": st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.nan, math.inf])),
+        "y": st.floats(-1e3, 1e3),
+        "theta": st.floats(-4.0, 4.0),
+        "v": st.one_of(st.floats(-20.0, 20.0), st.just(math.nan)),
+        "dt": st.floats(-0.05, 0.2),
+    }
+)
+events = st.lists(
+    st.one_of(odometry, st.tuples(st.floats(-30.0, 30.0), st.floats(-1.0, 1.0))), min_size=1, max_size=120
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(events=events, raw=st.booleans())
+def test_fuzz_never_yields_a_non_finite_or_out_of_limit_command(
+    events: list[dict[str, float] | tuple[float, float]], raw: bool
+) -> None:
+    nav = Navigation(LIMITS, Latency(0.02, 0.05), 20.0, estimator=None if raw else EstimatorConfig())
+    stamp, now = 0.0, 0.0
+    curvature = 0.0
+    for event in events:
+        if isinstance(event, tuple):
+            nav.set_goal(*event)
+            curvature = event[1]
+        else:
+            stamp += event["dt"]
+            nav.update_odometry(
+                loc=(event["x"], event["y"]), angle=event["theta"], vel=(event["v"], 0.0), ang_vel=0.0, stamp=stamp
+            )
+        now = max(now + 0.05, stamp)
+        cmd = nav.run(now=now)
+        assert math.isfinite(cmd.velocity) and math.isfinite(cmd.curvature)
+        assert abs(cmd.velocity) <= LIMITS.max_speed + 1e-9
+        assert cmd.curvature == curvature
+        assert nav.status.phase in set(Phase)
