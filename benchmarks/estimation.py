@@ -84,9 +84,8 @@ def main() -> None:
     )
     for scenario in SCENARIOS:
         print(f"### {scenario}\n")
-        print(
-            "| controller | p50 abs err [mm] | p95 abs err [mm] | max abs err [mm] | p50 T-T* [s] | p95 T-T* [s] | done |"
-        )
+        print("| controller | p50 abs err [mm] | p95 abs err [mm] | max abs err [mm] ", end="")
+        print("| p50 T-T* [s] | p95 T-T* [s] | done |")
         print("|---|---|---|---|---|---|---|")
         for controller in CONTROLLERS:
             rows = [r for r in results if r[0].scenario == scenario and r[0].controller == controller]

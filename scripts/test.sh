@@ -9,10 +9,19 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[dev]'
+.venv/bin/python -m pip install --quiet -e '.[dev,ros]'
 
 # Any DDS process a test starts stays on loopback, in a domain of its own (see tests/conftest.py).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+
+# The ROS 2 interface packages (amrl_msgs, ackermann_msgs, tf2_msgs, f110nav_msgs) are built
+# from interfaces/ the first time (cmake + g++, under a minute); later runs find them.
+if ! command -v cmake >/dev/null || ! command -v c++ >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq && apt-get install -y -qq cmake g++ >/dev/null
+  fi
+fi
+.venv/bin/f110nav ros build-interfaces
 
 .venv/bin/ruff check src tests benchmarks
 .venv/bin/ruff format --check src tests benchmarks

@@ -210,6 +210,74 @@ def drive(
         console.print(plot_note)
 
 
+ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)
+app.add_typer(ros_app, name="ros")
+
+
+@ros_app.command("build-interfaces")
+def ros_build_interfaces() -> None:
+    """Build amrl_msgs, ackermann_msgs, tf2_msgs and f110nav_msgs into this environment if missing."""
+    from f110nav.ros.interfaces import InterfaceBuildError, ensure_interfaces
+
+    try:
+        ensure_interfaces(log=console.print)
+    except InterfaceBuildError as error:
+        fail(str(error))
+
+
+@ros_app.command("nav", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+def ros_nav(
+    ctx: typer.Context,
+    goal: Annotated[float | None, typer.Option(help="Drive this far [m] as soon as odometry arrives.")] = None,
+    curvature: Annotated[float, typer.Option(help="Curvature of the --goal arc [1/m].")] = 0.0,
+    car: Annotated[str, typer.Option(help="Car profile the controller is told (preset or .toml).")] = "ut-automata",
+    drive: Annotated[str, typer.Option(help="Drive convention: amrl or ackermann.")] = "amrl",
+    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s].")] = 1.0,
+    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2].")] = 4.0,
+    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2].")] = 4.0,
+    rate: Annotated[float, typer.Option(help="Control rate [Hz].")] = 20.0,
+    raw: Annotated[bool, typer.Option("--raw", help="No state estimator.")] = False,
+) -> None:
+    """The navigation node (extra arguments go to ROS, e.g. --ros-args -p wheelbase:=0.33)."""
+    from f110nav.ros.nav_node import NavSettings, run_nav_node
+
+    try:
+        profile = load_car(car)
+    except ConfigError as error:
+        _config_error(error, car_file=True)
+    settings = NavSettings.from_car(
+        profile, drive=drive, max_speed=max_speed, max_accel=max_accel, max_decel=max_decel,
+        control_rate=rate, estimator=not raw,
+    )  # fmt: skip
+    try:
+        nav = settings.build(profile)
+        if goal is not None:
+            validate_goal(goal, curvature, nav.limits)
+    except ConfigError as error:
+        _config_error(error)
+    run_nav_node(settings, goal=None if goal is None else (goal, curvature), car=profile, args=["f110nav", *ctx.args])
+
+
+@ros_app.command("sim", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+def ros_sim(
+    ctx: typer.Context,
+    car: Annotated[
+        str, typer.Option(help="Car preset (ut-automata, real-car) or a profile .toml file.")
+    ] = "ut-automata",
+    seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
+    sim_time: Annotated[bool, typer.Option("--sim-time", help="Publish /clock (run nodes with use_sim_time).")] = False,
+    wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m].")] = 0.324,
+) -> None:
+    """The simulator node: /odom, /sim/true_pose and /tf out; both drive conventions in."""
+    from f110nav.ros.sim_node import run_sim_node
+
+    try:
+        profile = load_car(car)
+    except ConfigError as error:
+        _config_error(error, car_file=True)
+    run_sim_node(profile, seed=seed, wheelbase=wheelbase, sim_time=sim_time, args=["f110nav", *ctx.args])
+
+
 def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | None) -> CarModel:
     if sensor is None and actuation is None:
         return car

@@ -1,0 +1,257 @@
+"""`f110nav ros nav`: the navigation node — odometry in, drive commands out, on a timer.
+
+All behaviour lives in `Navigation`; this node only converts messages, owns the ROS handles and
+validates parameters (a rejected value leaves the old one in force). Time comes from the node
+clock and the odometry header stamps, so `use_sim_time` works.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+from dataclasses import dataclass, replace
+from typing import Any
+
+from f110nav.core.limits import Latency, MotionLimits
+from f110nav.core.navigation import Navigation, validate_goal
+from f110nav.core.speed_loop import speed_loop_from_dict
+from f110nav.errors import ConfigError, require_range
+from f110nav.ros import configure_environment
+from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, stamp_to_seconds, yaw_of
+from f110nav.sim.car import CarModel
+from f110nav.sim.presets import estimator_config_for
+
+DRIVE_CONVENTIONS = ("amrl", "ackermann")
+
+
+@dataclass(frozen=True)
+class NavSettings:
+    """Everything the node is configured with (each field is a ROS parameter)."""
+
+    max_speed: float = 1.0
+    max_accel: float = 4.0
+    max_decel: float = 4.0
+    max_curvature: float = 1.0 / 0.98  # goals beyond the car's turning limit are refused
+    control_rate: float = 20.0
+    sensor_latency: float = 0.0
+    actuation_latency: float = 0.0
+    speed_loop: str = "rate_limited"
+    speed_loop_accel: float = 9.0
+    tau_up: float = 0.1
+    tau_down: float = 0.1
+    saturation: float = 10.0
+    max_command: float = 8.0
+    odometry_scale: float = 1.0
+    tolerance: float = 0.001
+    odom_timeout: float = 0.25
+    estimator: bool = True
+    drive: str = "amrl"
+    trigger: str = "timer"  # "timer": run at control_rate; "odometry": run on every odometry message
+    wheelbase: float = 0.324
+    odom_topic: str = "/odom"
+    amrl_topic: str = "/ackermann_curvature_drive"
+    ackermann_topic: str = "/drive"
+    goal_topic: str = "/nav/goal"
+    status_topic: str = "/nav/status"
+
+    @classmethod
+    def from_car(cls, car: CarModel, **changes: Any) -> NavSettings:
+        """What a car profile tells the node (latency, speed loop, odometry scale)."""
+        loop = car.speed_loop.to_dict()
+        base = cls(
+            sensor_latency=car.latency.sensor,
+            actuation_latency=car.latency.actuation,
+            speed_loop=str(loop["model"]),
+            speed_loop_accel=float(loop.get("accel", 9.0)),
+            tau_up=float(loop.get("tau_up", 0.1)),
+            tau_down=float(loop.get("tau_down", 0.1)),
+            saturation=float(loop.get("saturation", 10.0)),
+            max_command=car.max_speed,
+            max_curvature=car.max_curvature,
+            odometry_scale=1.0 + car.odometry.scale_error,
+        )
+        return replace(base, **changes)
+
+    def build(self, car: CarModel | None = None) -> Navigation:
+        """A Navigation for these settings, or ConfigError naming the bad field."""
+        if self.drive not in DRIVE_CONVENTIONS:
+            raise ConfigError("drive", "one of " + ", ".join(DRIVE_CONVENTIONS), self.drive)
+        if self.trigger not in ("timer", "odometry"):
+            raise ConfigError("trigger", "timer or odometry", self.trigger)
+        require_range("wheelbase", self.wheelbase, low=0.0, high=10.0, low_open=True, unit="m")
+        for topic in ("odom_topic", "amrl_topic", "ackermann_topic", "goal_topic", "status_topic"):
+            if not getattr(self, topic):
+                raise ConfigError(topic, "a non-empty topic name", getattr(self, topic))
+        params: dict[str, object] = {"model": self.speed_loop, "max_command": self.max_command}
+        if self.speed_loop == "rate_limited":
+            params["accel"] = self.speed_loop_accel
+        elif self.speed_loop == "first_order":
+            params.update(tau_up=self.tau_up, tau_down=self.tau_down, saturation=self.saturation)
+        loop = speed_loop_from_dict(params)
+        estimator = estimator_config_for(car) if (car is not None and self.estimator) else None
+        if self.estimator and estimator is None:
+            from f110nav.core.estimator import EstimatorConfig
+
+            estimator = EstimatorConfig()
+        return Navigation(
+            limits=MotionLimits(self.max_speed, self.max_accel, self.max_decel, self.max_curvature),
+            latency=Latency(self.sensor_latency, self.actuation_latency),
+            control_rate=self.control_rate,
+            speed_loop=loop,
+            estimator=estimator,
+            odometry_scale=self.odometry_scale,
+            tolerance=self.tolerance,
+            odom_timeout=self.odom_timeout,
+        )
+
+
+def run_nav_node(
+    settings: NavSettings,
+    *,
+    goal: tuple[float, float] | None = None,
+    car: CarModel | None = None,
+    args: list[str] | None = None,
+) -> None:
+    """Run the node until SIGINT/SIGTERM; publish a zero command before exiting."""
+    configure_environment()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = _make_node(settings, goal, car)
+    stop = {"requested": False}
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop["requested"] = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    try:
+        while rclpy.ok() and not stop["requested"]:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except ExternalShutdownException:
+        pass
+    finally:
+        node.publish_zero()
+        rclpy.spin_once(node, timeout_sec=0.05)  # let DDS send it
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: CarModel | None) -> Any:
+    import ackermann_msgs.msg
+    import amrl_msgs.msg
+    import f110nav_msgs.msg
+    import nav_msgs.msg
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+
+    class NavNode(Node):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__("f110nav_nav")
+            self.settings = settings
+            for name, value in vars(settings).items():
+                self.declare_parameter(name, value)
+            self.settings = self._read_parameters(settings)
+            self.nav = self.settings.build(car)
+            self._goal = goal
+            self._warned_stale = -math.inf
+            s = self.settings
+            self.amrl_pub = self.create_publisher(amrl_msgs.msg.AckermannCurvatureDriveMsg, s.amrl_topic, 10)
+            self.ackermann_pub = self.create_publisher(ackermann_msgs.msg.AckermannDriveStamped, s.ackermann_topic, 10)
+            self.status_pub = self.create_publisher(f110nav_msgs.msg.NavStatus, s.status_topic, 10)
+            self.create_subscription(nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, qos_profile_sensor_data)
+            self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
+            self.add_on_set_parameters_callback(self._on_parameters)
+            self.timer = self.create_timer(1.0 / s.control_rate, self._on_timer)
+            self._pending_goal = goal is not None
+
+        def _read_parameters(self, base: NavSettings) -> NavSettings:
+            values = {name: self.get_parameter(name).value for name in vars(base)}
+            return replace(base, **values)
+
+        def _on_parameters(self, params: list[Any]) -> Any:
+            changes = {p.name: p.value for p in params if p.name in vars(self.settings)}
+            try:
+                candidate = replace(self.settings, **changes)
+                nav = candidate.build(car)
+            except (ConfigError, TypeError) as error:
+                reason = str(error)
+                self.get_logger().warning(f"parameter rejected: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+            if candidate.control_rate != self.settings.control_rate:
+                self.timer.cancel()
+                self.timer = self.create_timer(1.0 / candidate.control_rate, self._on_timer)
+            self.settings = candidate
+            status = self.nav.status
+            self.nav = nav
+            if status.phase.value not in ("idle", "done"):
+                self._goal = (status.distance_to_go, status.curvature)
+                self._pending_goal = True
+            return SetParametersResult(successful=True)
+
+        def _on_odom(self, msg: Any) -> None:
+            p, t = msg.pose.pose, msg.twist.twist
+            self.nav.update_odometry(
+                loc=(p.position.x, p.position.y),
+                angle=yaw_of(p.orientation),
+                vel=(t.linear.x, t.linear.y),
+                ang_vel=t.angular.z,
+                stamp=stamp_to_seconds(msg.header.stamp),
+            )
+            if self._pending_goal and self._goal is not None:
+                self.nav.set_goal(*self._goal)
+                self._pending_goal = False
+            if self.settings.trigger == "odometry":
+                self._on_timer()
+
+        def _on_goal(self, msg: Any) -> None:
+            try:
+                validate_goal(msg.distance, msg.curvature, self.nav.limits)
+            except ConfigError as error:
+                self.get_logger().warning(f"goal rejected: {error}")
+                return
+            self._goal = (float(msg.distance), float(msg.curvature))
+            self.nav.set_goal(*self._goal)
+            self._pending_goal = False
+
+        def _on_timer(self) -> None:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            cmd = self.nav.run(now=now)
+            status = self.nav.status
+            if status.phase.value == "stale" and now - self._warned_stale > 1.0:
+                self._warned_stale = now
+                self.get_logger().warning(f"commanding 0: {status.reason}")
+            self.publish(cmd.velocity, cmd.curvature, now)
+            out = f110nav_msgs.msg.NavStatus()
+            seconds_to_stamp(now, out.header.stamp)
+            out.phase, out.reason = status.phase.value, status.reason
+            out.goal, out.curvature = status.goal, status.curvature
+            out.measured_position, out.predicted_position = status.measured_position, status.predicted_position
+            out.predicted_speed, out.distance_to_go = status.predicted_speed, status.distance_to_go
+            out.command_velocity, out.done = cmd.velocity, status.done
+            out.rejected_odometry = status.rejected_odometry
+            self.status_pub.publish(out)
+
+        def publish(self, velocity: float, curvature: float, now: float) -> None:
+            if self.settings.drive == "amrl":
+                msg = amrl_msgs.msg.AckermannCurvatureDriveMsg()
+                seconds_to_stamp(now, msg.header.stamp)
+                msg.header.frame_id = "base_link"
+                msg.velocity, msg.curvature = float(velocity), float(curvature)
+                self.amrl_pub.publish(msg)
+            else:
+                stamped = ackermann_msgs.msg.AckermannDriveStamped()
+                seconds_to_stamp(now, stamped.header.stamp)
+                stamped.header.frame_id = "base_link"
+                stamped.drive.speed = float(velocity)
+                stamped.drive.steering_angle = curvature_to_steering(curvature, self.settings.wheelbase)
+                self.ackermann_pub.publish(stamped)
+
+        def publish_zero(self) -> None:
+            curvature = self.nav.status.curvature
+            self.publish(0.0, curvature, self.get_clock().now().nanoseconds * 1e-9)
+
+    return NavNode()

@@ -1,0 +1,174 @@
+"""A real ROS 2 graph over DDS (loopback only): `f110nav ros sim` and `f110nav ros nav` as two OS
+processes, observed by a third node in this test process."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="ROS 2 not installed: scripts/test.sh installs it (CI always has it)")
+pytest.importorskip("f110nav_msgs.msg", reason="interfaces not built: scripts/test.sh runs `f110nav ros build-interfaces`")
+
+import amrl_msgs.msg  # noqa: E402
+import f110nav_msgs.msg  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+
+ENV = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
+assert ENV.get("ROS_DOMAIN_ID"), "tests/conftest.py gives every run its own domain"
+
+
+def start(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "f110nav.cli", "ros", *args],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def stop(process: subprocess.Popen[str], sig: int = signal.SIGINT) -> str:
+    if process.poll() is None:
+        process.send_signal(sig)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+    return process.stdout.read() if process.stdout else ""
+
+
+class Observer:
+    """Subscribes to what the nodes publish; spins until a condition holds."""
+
+    def __init__(self) -> None:
+        if not rclpy.ok():
+            rclpy.init()
+        self.node = rclpy.create_node(f"observer_{os.getpid()}")
+        self.pose: tuple[float, float, float] | None = None
+        self.status: Any = None
+        self.drive: list[tuple[float, float, float]] = []  # (wall time, velocity, curvature)
+        self.node.create_subscription(PoseStamped, "/sim/true_pose", self._on_pose, 10)
+        self.node.create_subscription(f110nav_msgs.msg.NavStatus, "/nav/status", self._on_status, 10)
+        self.node.create_subscription(
+            amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", self._on_drive, 50
+        )
+        self.goal_pub = self.node.create_publisher(f110nav_msgs.msg.DriveGoal, "/nav/goal", 10)
+
+    def _on_pose(self, msg: Any) -> None:
+        q = msg.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        self.pose = (msg.pose.position.x, msg.pose.position.y, yaw)
+
+    def _on_status(self, msg: Any) -> None:
+        self.status = msg
+
+    def _on_drive(self, msg: Any) -> None:
+        self.drive.append((time.monotonic(), msg.velocity, msg.curvature))
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+            if condition():
+                return True
+        return False
+
+    def travel(self, curvature: float) -> float:
+        """True distance along the arc from the sim's start pose (world origin)."""
+        assert self.pose is not None
+        x, y, yaw = self.pose
+        return x if curvature == 0.0 else yaw / curvature
+
+    def close(self) -> None:
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def observer() -> Iterator[Observer]:
+    obs = Observer()
+    yield obs
+    obs.close()
+
+
+def drive_once(observer: Observer, distance: float, curvature: float) -> float:
+    sim = start("sim")
+    nav = start("nav", "--goal", str(distance), "--curvature", str(curvature), "--rate", "40")
+    try:
+        done = observer.spin_until(lambda: observer.status is not None and observer.status.done, timeout=30)
+        assert done, stop(nav) + stop(sim)
+        observer.spin_until(lambda: False, timeout=0.3)
+        return distance - observer.travel(curvature)
+    finally:
+        stop(nav)
+        stop(sim)
+
+
+def test_drives_two_metres_over_dds_and_stops_within_2_mm(observer: Observer) -> None:
+    assert abs(drive_once(observer, 2.0, 0.0)) <= 2e-3
+
+
+def test_drives_backwards_on_an_arc(observer: Observer) -> None:
+    assert abs(drive_once(observer, -1.0, 0.5)) <= 2e-3
+
+
+def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) -> None:
+    sim = start("sim")
+    nav = start("nav", "--goal", "3.0", "--rate", "40")
+    try:
+        assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 0.5, timeout=20)
+        goal = f110nav_msgs.msg.DriveGoal(distance=0.5, curvature=0.0)
+        observer.goal_pub.publish(goal)
+        assert observer.spin_until(lambda: observer.status is not None and observer.status.goal == 0.5, timeout=5)
+        assert observer.spin_until(lambda: observer.status.done, timeout=20)
+        assert observer.pose is not None and observer.pose[0] < 2.0  # the 3 m goal was replaced
+        # Odometry source dies while driving: the command must be 0 within 0.3 s.
+        observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=2.0, curvature=0.0))
+        assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
+        stop(sim, signal.SIGKILL)
+        killed = time.monotonic()
+        assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
+        first_zero = next(t for t, v, _ in observer.drive if t >= killed and v == 0.0)
+        assert first_zero - killed <= 0.3
+        # SIGINT: the node publishes a zero command before it exits.
+        observer.drive.clear()
+        nav.send_signal(signal.SIGINT)
+        assert nav.wait(timeout=10) == 0
+        observer.spin_until(lambda: False, timeout=0.5)
+        assert observer.drive and observer.drive[-1][1] == 0.0
+    finally:
+        stop(nav)
+        stop(sim)
+
+
+def test_bad_parameters_and_malformed_goals_are_rejected_while_driving(observer: Observer) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    sim = start("sim")
+    nav = start("nav", "--goal", "1.0", "--rate", "40")
+    try:
+        client = observer.node.create_client(SetParameters, "/f110nav_nav/set_parameters")
+        assert client.wait_for_service(timeout_sec=10)
+        bad = Parameter(name="max_speed", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0))
+        future = client.call_async(SetParameters.Request(parameters=[bad]))
+        assert observer.spin_until(future.done, timeout=5)
+        result = future.result().results[0]
+        assert not result.successful
+        assert "max_speed" in result.reason and "(0, inf)" in result.reason
+        observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=math.nan, curvature=0.0))
+        observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=1.0, curvature=50.0))
+        assert observer.spin_until(lambda: observer.status is not None and observer.status.done, timeout=20)
+        assert observer.status.goal == 1.0
+        assert abs(1.0 - observer.travel(0.0)) <= 2e-3
+        assert max(v for _, v, _ in observer.drive) <= 1.0 + 1e-6  # the old max_speed held
+    finally:
+        stop(nav)
+        stop(sim)
