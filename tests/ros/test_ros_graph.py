@@ -15,7 +15,9 @@ from typing import Any
 import pytest
 
 rclpy = pytest.importorskip("rclpy", reason="ROS 2 not installed: scripts/test.sh installs it (CI always has it)")
-pytest.importorskip("f110nav_msgs.msg", reason="interfaces not built: scripts/test.sh runs `f110nav ros build-interfaces`")
+pytest.importorskip(
+    "f110nav_msgs.msg", reason="interfaces not built: scripts/test.sh runs `f110nav ros build-interfaces`"
+)
 
 import amrl_msgs.msg  # noqa: E402
 import f110nav_msgs.msg  # noqa: E402
@@ -84,7 +86,7 @@ class Observer:
     def travel(self, curvature: float) -> float:
         """True distance along the arc from the sim's start pose (world origin)."""
         assert self.pose is not None
-        x, y, yaw = self.pose
+        x, _, yaw = self.pose
         return x if curvature == 0.0 else yaw / curvature
 
     def close(self) -> None:
@@ -100,6 +102,7 @@ def observer() -> Iterator[Observer]:
 
 def drive_once(observer: Observer, distance: float, curvature: float) -> float:
     sim = start("sim")
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
     nav = start("nav", "--goal", str(distance), "--curvature", str(curvature), "--rate", "40")
     try:
         done = observer.spin_until(lambda: observer.status is not None and observer.status.done, timeout=30)
@@ -121,6 +124,7 @@ def test_drives_backwards_on_an_arc(observer: Observer) -> None:
 
 def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) -> None:
     sim = start("sim")
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
     nav = start("nav", "--goal", "3.0", "--rate", "40")
     try:
         assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 0.5, timeout=20)
@@ -153,6 +157,7 @@ def test_bad_parameters_and_malformed_goals_are_rejected_while_driving(observer:
     from rcl_interfaces.srv import SetParameters
 
     sim = start("sim")
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
     nav = start("nav", "--goal", "1.0", "--rate", "40")
     try:
         client = observer.node.create_client(SetParameters, "/f110nav_nav/set_parameters")

@@ -12,3 +12,37 @@ import os
 def configure_environment() -> None:
     """Loopback-only discovery by default (ROS_LOCALHOST_ONLY alone still multicasts)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def spin_until_signalled(node: object, *, period: float = 0.05) -> None:
+    """Spin `node` until SIGINT/SIGTERM (handled here, so the caller can still publish after).
+
+    Uses rclpy's EventsExecutor where this rclpy has it (lower latency), else the
+    SingleThreadedExecutor.
+    """
+    import signal
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        executor: object = EventsExecutor()
+    except ImportError:  # older rclpy
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)  # type: ignore[attr-defined]
+    stop = {"requested": False}
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop["requested"] = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    try:
+        while rclpy.ok() and not stop["requested"]:
+            executor.spin_once(timeout_sec=period)  # type: ignore[attr-defined]
+    except ExternalShutdownException:
+        pass
+    finally:
+        executor.remove_node(node)  # type: ignore[attr-defined]

@@ -8,7 +8,6 @@ clock and the odometry header stamps, so `use_sim_time` works.
 from __future__ import annotations
 
 import math
-import signal
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -16,7 +15,7 @@ from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.navigation import Navigation, validate_goal
 from f110nav.core.speed_loop import speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
-from f110nav.ros import configure_environment
+from f110nav.ros import configure_environment, spin_until_signalled
 from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, stamp_to_seconds, yaw_of
 from f110nav.sim.car import CarModel
 from f110nav.sim.presets import estimator_config_for
@@ -115,23 +114,12 @@ def run_nav_node(
     """Run the node until SIGINT/SIGTERM; publish a zero command before exiting."""
     configure_environment()
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = _make_node(settings, goal, car)
-    stop = {"requested": False}
-
-    def request_stop(signum: int, frame: object) -> None:
-        stop["requested"] = True
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
     try:
-        while rclpy.ok() and not stop["requested"]:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except ExternalShutdownException:
-        pass
+        spin_until_signalled(node)
     finally:
         node.publish_zero()
         rclpy.spin_once(node, timeout_sec=0.05)  # let DDS send it
@@ -166,6 +154,8 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
             self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
             self.add_on_set_parameters_callback(self._on_parameters)
             self.timer = self.create_timer(1.0 / s.control_rate, self._on_timer)
+            if s.trigger == "odometry":
+                self.timer.cancel()  # commands answer odometry messages instead
             self._pending_goal = goal is not None
 
         def _read_parameters(self, base: NavSettings) -> NavSettings:
@@ -205,7 +195,8 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
                 self.nav.set_goal(*self._goal)
                 self._pending_goal = False
             if self.settings.trigger == "odometry":
-                self._on_timer()
+                # The command answers this message: its header carries the odometry stamp.
+                self._on_timer(answering=msg.header.stamp)
 
         def _on_goal(self, msg: Any) -> None:
             try:
@@ -217,14 +208,15 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
             self.nav.set_goal(*self._goal)
             self._pending_goal = False
 
-        def _on_timer(self) -> None:
+        def _on_timer(self, answering: Any = None) -> None:
             now = self.get_clock().now().nanoseconds * 1e-9
             cmd = self.nav.run(now=now)
             status = self.nav.status
             if status.phase.value == "stale" and now - self._warned_stale > 1.0:
                 self._warned_stale = now
                 self.get_logger().warning(f"commanding 0: {status.reason}")
-            self.publish(cmd.velocity, cmd.curvature, now)
+            stamp = now if answering is None else stamp_to_seconds(answering)
+            self.publish(cmd.velocity, cmd.curvature, stamp)
             out = f110nav_msgs.msg.NavStatus()
             seconds_to_stamp(now, out.header.stamp)
             out.phase, out.reason = status.phase.value, status.reason

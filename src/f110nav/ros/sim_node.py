@@ -8,11 +8,10 @@ default; with `sim_time` it publishes /clock itself (nodes then run with use_sim
 
 from __future__ import annotations
 
-import signal
 from typing import Any
 
 from f110nav.core.navigation import DriveCommand
-from f110nav.ros import configure_environment
+from f110nav.ros import configure_environment, spin_until_signalled
 from f110nav.ros.convert import seconds_to_stamp, set_yaw, steering_to_curvature
 from f110nav.sim.car import CarModel, CarSimulator, OdometryMsg
 
@@ -27,16 +26,8 @@ def run_sim_node(
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = _make_node(car, seed, wheelbase, sim_time)
-    stop = {"requested": False}
-
-    def request_stop(signum: int, frame: object) -> None:
-        stop["requested"] = True
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
     try:
-        while rclpy.ok() and not stop["requested"]:
-            rclpy.spin_once(node, timeout_sec=0.01)
+        spin_until_signalled(node, period=0.01)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
