@@ -133,7 +133,7 @@ class Navigation:
         )
         self.period = 1.0 / self.control_rate
         self._plan = StepPlan.build(limits, loop, self.period)
-        self._history = CommandHistory(horizon=2.0 + latency.total + self.odom_timeout)
+        self._history = CommandHistory(horizon=0.5 + latency.total + self.odom_timeout)
         self._estimator = None if estimator is None else ArcEstimator(estimator, loop)
         self._odom: _Odometry | None = None  # newest message used (accepted)
         self._last_stamp = -math.inf  # newest stamp received, for duplicate / order checks

@@ -8,7 +8,7 @@ window overlaps (measurement time, now + actuation latency], under the speed-loo
 
 from __future__ import annotations
 
-from collections import deque
+import bisect
 from dataclasses import dataclass
 
 from f110nav.core.speed_loop import SpeedLoop
@@ -25,39 +25,45 @@ class SentCommand:
 
 
 class CommandHistory:
-    """The commands sent recently, with the time each takes effect."""
+    """The commands sent recently, with the time each takes effect (sorted, bisect look-ups)."""
 
     def __init__(self, horizon: float) -> None:
         self._horizon = horizon  # s of history worth keeping behind the newest measurement
-        self._sent: deque[SentCommand] = deque()
+        self._times: list[float] = []  # effect times [s], non-decreasing
+        self._sent: list[SentCommand] = []
+        self._start = 0  # entries before this index are dropped (compacted lazily)
 
     def record(self, effect_time: float, velocity: float) -> None:
+        self._times.append(effect_time)
         self._sent.append(SentCommand(effect_time, velocity))
 
     def clear(self) -> None:
+        self._times.clear()
         self._sent.clear()
+        self._start = 0
 
     def commands_since(self, time: float) -> list[SentCommand]:
         """The command in effect at `time` (if known) followed by all that take effect later."""
-        sent = self._sent
-        # Drop what can no longer matter: commands superseded before (time - horizon).
-        while len(sent) >= 2 and sent[1].effect_time <= time - self._horizon:
-            sent.popleft()
-        start = 0
-        for i, cmd in enumerate(sent):
-            if cmd.effect_time <= time + TIME_EPS:
-                start = i
-            else:
-                break
-        return list(sent)[start:]
+        self._prune(time - self._horizon)
+        first = bisect.bisect_right(self._times, time + TIME_EPS, lo=self._start) - 1
+        return self._sent[max(first, self._start) :]
 
     def known_at(self, time: float) -> bool:
         """Is the command in effect at `time` one we sent (not an assumption)?"""
-        return bool(self._sent) and self._sent[0].effect_time <= time + TIME_EPS
+        return len(self._sent) > self._start and self._times[self._start] <= time + TIME_EPS
 
     def all_zero_since(self, time: float) -> bool:
         """True if the command in effect at `time` and every later one is exactly 0."""
         return all(cmd.velocity == 0.0 for cmd in self.commands_since(time))
+
+    def _prune(self, before: float) -> None:
+        """Forget commands superseded before `before` [s] (keep the one in effect then)."""
+        keep_from = bisect.bisect_right(self._times, before, lo=self._start) - 1
+        if keep_from > self._start:
+            self._start = keep_from
+        if self._start > 256 and self._start > len(self._times) // 2:
+            del self._times[: self._start], self._sent[: self._start]
+            self._start = 0
 
 
 def predict(

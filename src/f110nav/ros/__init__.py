@@ -7,6 +7,7 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the caller chose otherwise.
 from __future__ import annotations
 
 import os
+from typing import Any
 
 
 def configure_environment() -> None:
@@ -14,24 +15,23 @@ def configure_environment() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def spin_until_signalled(node: object, *, period: float = 0.05) -> None:
-    """Spin `node` until SIGINT/SIGTERM (handled here, so the caller can still publish after).
+def spin_until_signalled(node: Any, *, period: float = 0.05) -> None:
+    """Spin `node` until SIGINT/SIGTERM, then return (so the caller can still publish).
 
-    Uses rclpy's EventsExecutor where this rclpy has it (lower latency), else the
-    SingleThreadedExecutor.
+    rclpy's EventsExecutor where this rclpy has it (lower latency), else the
+    SingleThreadedExecutor; the signal handler only sets a flag, checked between spins.
     """
     import signal
 
-    import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     try:
         from rclpy.experimental.events_executor import EventsExecutor
 
-        executor: object = EventsExecutor()
+        executor: Any = EventsExecutor()
     except ImportError:  # older rclpy
         executor = SingleThreadedExecutor()
-    executor.add_node(node)  # type: ignore[attr-defined]
+    executor.add_node(node)
     stop = {"requested": False}
 
     def request_stop(signum: int, frame: object) -> None:
@@ -40,9 +40,9 @@ def spin_until_signalled(node: object, *, period: float = 0.05) -> None:
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
     try:
-        while rclpy.ok() and not stop["requested"]:
-            executor.spin_once(timeout_sec=period)  # type: ignore[attr-defined]
+        while not stop["requested"]:
+            executor.spin_once(timeout_sec=period)
     except ExternalShutdownException:
         pass
     finally:
-        executor.remove_node(node)  # type: ignore[attr-defined]
+        executor.remove_node(node)

@@ -196,7 +196,7 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
                 self._pending_goal = False
             if self.settings.trigger == "odometry":
                 # The command answers this message: its header carries the odometry stamp.
-                self._on_timer(answering=msg.header.stamp)
+                self._control(answering=msg.header.stamp)
 
         def _on_goal(self, msg: Any) -> None:
             try:
@@ -208,7 +208,11 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
             self.nav.set_goal(*self._goal)
             self._pending_goal = False
 
-        def _on_timer(self, answering: Any = None) -> None:
+        def _on_timer(self) -> None:
+            self._control(answering=None)
+
+        def _control(self, answering: Any) -> None:
+            """One control step; `answering`: the odometry stamp it answers (trigger=odometry)."""
             now = self.get_clock().now().nanoseconds * 1e-9
             cmd = self.nav.run(now=now)
             status = self.nav.status
