@@ -10,7 +10,7 @@ import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 from rich.console import Console
@@ -22,6 +22,9 @@ from f110nav.errors import ConfigError
 from f110nav.sim.car import CarModel
 from f110nav.sim.closed_loop import run_drive
 from f110nav.sim.presets import load_car, navigation_for
+
+if TYPE_CHECKING:
+    from f110nav.logs.recorder import DriveRecorder
 
 app = typer.Typer(
     help="Time-optimal 1-D driving for F1/10 cars: simulate, benchmark, run on ROS 2.",
@@ -145,6 +148,9 @@ def drive(
     plot: Annotated[Path, typer.Option(help="Where to write the plot (PNG, SVG or PDF).")] = Path("drive.png"),
     no_plot: Annotated[bool, typer.Option("--no-plot", help="Do not write a plot.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
+    record: Annotated[
+        Path | None, typer.Option(help="Record the drive as a ROS 2 MCAP file (needs the `logs` extra).")
+    ] = None,
 ) -> None:
     """Drive DISTANCE metres on the embedded simulator and report error, time and limits."""
     if controller not in _CONTROLLERS:
@@ -182,6 +188,7 @@ def drive(
         )
     except ConfigError as error:
         _config_error(error, assumed=True)
+    recorder = _recorder(record)
     try:
         result = run_drive(
             _controller(controller, limits, assumed, rate, car_model, raw=raw),
@@ -191,9 +198,13 @@ def drive(
             limits=limits,
             control_rate=rate,
             seed=seed,
+            observer=recorder,
         )
     except ConfigError as error:
         _config_error(error)
+    finally:  # also on Ctrl-C: the file is closed and readable
+        if recorder is not None:
+            recorder.close()
     plot_note = ""
     if not no_plot:
         plot_note = _write_plot(result, limits, plot, f"{controller} on {car_model.name}")
@@ -276,6 +287,21 @@ def ros_sim(
     except ConfigError as error:
         _config_error(error, car_file=True)
     run_sim_node(profile, seed=seed, wheelbase=wheelbase, sim_time=sim_time, args=["f110nav", *ctx.args])
+
+
+def _recorder(path: Path | None) -> DriveRecorder | None:
+    if path is None:
+        return None
+    if path.suffix != ".mcap":
+        fail(f"--record must end in .mcap, got {str(path)!r}")
+    try:
+        from f110nav.logs.recorder import DriveRecorder
+    except ImportError:
+        fail("--record needs rosbags and mcap: pip install 'f110nav[logs]'")
+    try:
+        return DriveRecorder(path)
+    except OSError as error:
+        fail(f"--record {str(path)!r} cannot be written: {error.strerror}")
 
 
 def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | None) -> CarModel:

@@ -29,10 +29,10 @@ class InterfaceBuildError(RuntimeError):
 
 
 def interface_sources() -> Path:
-    """The `interfaces/` folder: $F110NAV_INTERFACES, or the one beside this source checkout."""
+    """The `interfaces/` folder: $F110NAV_INTERFACES, or the one packaged with f110nav."""
     override = os.environ.get("F110NAV_INTERFACES")
     candidates = [Path(override)] if override else []
-    candidates.append(Path(__file__).resolve().parents[3] / "interfaces")
+    candidates.append(Path(__file__).resolve().parents[1] / "interfaces")
     for folder in candidates:
         if (folder / "amrl_msgs" / "package.xml").is_file():
             return folder

@@ -11,14 +11,15 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from f110nav.core.limits import MotionLimits
-from f110nav.core.navigation import Controller
+from f110nav.core.navigation import Controller, DriveCommand, NavStatus
 from f110nav.core.profile import optimal_time
-from f110nav.sim.car import CarModel, CarSimulator
+from f110nav.sim.car import CarModel, CarSimulator, OdometryMsg
 
 #: Below this true speed [m/s] the car counts as at rest (0.1 mm/s).
 REST_SPEED_MPS = 1e-4
@@ -26,6 +27,18 @@ REST_SPEED_MPS = 1e-4
 SPEED_SLACK_MPS = 1e-6
 #: Relative slack on the acceleration limits when checking a drive (the issue's 1 %).
 LIMIT_SLACK = 0.01
+
+
+class DriveObserver(Protocol):
+    """Sees everything a drive produces (a recorder, a live plot); simulator times [s]."""
+
+    def odometry(self, msg: OdometryMsg) -> None: ...
+
+    def command(self, now: float, command: DriveCommand) -> None: ...
+
+    def true_pose(self, now: float, x: float, y: float, theta: float) -> None: ...
+
+    def status(self, now: float, status: NavStatus, command: DriveCommand) -> None: ...
 
 
 @dataclass
@@ -101,13 +114,15 @@ def run_drive(
     hold: float = 0.5,
     warmup: float = 0.5,
     on_tick: Callable[[float, Controller], None] | None = None,
+    observer: DriveObserver | None = None,
 ) -> DriveResult:
     """Drive `distance` [m] along `curvature` [1/m] with `controller` on `car`; measure it.
 
     `limits` are the ones the drive is judged by (T*, violations); `hold` [s] is how long the
     car must stay put after the controller says done, to show that nothing creeps; `warmup`
     [s] how long the car stands with odometry flowing before the goal. `on_tick`
-    is called before each control step (after odometry), e.g. to change the goal mid-drive.
+    is called before each control step (after odometry), e.g. to change the goal mid-drive;
+    `observer` sees every odometry message, command, true pose and status (e.g. a recorder).
     """
     period = 1.0 / control_rate
     t_star = optimal_time(distance, limits)
@@ -124,10 +139,16 @@ def run_drive(
             controller.set_goal(distance, curvature)
         for msg in sim.take_odometry(now):
             controller.update_odometry(**msg.kwargs())
+            if observer is not None:
+                observer.odometry(msg)
         if on_tick is not None and k >= 0:
             on_tick(now, controller)
         command = controller.run(now=now)
         sim.send(command, now)
+        if observer is not None:
+            observer.command(now, command)
+            observer.true_pose(now, *sim.pose)
+            observer.status(now, controller.status, command)
         if k >= 0:
             status = controller.status
             trace.t.append(now)
