@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
@@ -100,7 +101,7 @@ def test_a_killed_recording_is_still_readable(tmp_path: Path) -> None:
     with path.open("rb") as f:
         try:
             for record in StreamReader(f, skip_magic=False).records:
-                if type(record).__name__ == "Message":
+                if isinstance(record, McapMessage):
                     topics[str(record.channel_id)] += 1
         except Exception:  # the file ends mid-record: everything before it is intact
             pass
