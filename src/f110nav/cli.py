@@ -18,7 +18,7 @@ from rich.console import Console
 from f110nav.baselines import SeedCheckpoint11, SeedCheckpoint12
 from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.navigation import Controller, validate_goal
-from f110nav.errors import ConfigError
+from f110nav.errors import ConfigError, require_range
 from f110nav.sim.car import CarModel
 from f110nav.sim.closed_loop import run_drive
 from f110nav.sim.presets import load_car, navigation_for
@@ -219,6 +219,105 @@ def drive(
     console.print(summary_table(result, limits, title=f"{controller} on {car_model.name}: drive {distance:g} m"))
     if plot_note:
         console.print(plot_note)
+
+
+@app.command()
+def excite(
+    out: Annotated[Path, typer.Option(help="Where to write the manoeuvre (CSV: t, cmd_velocity).")] = Path(
+        "maneuver.csv"
+    ),
+    rate: Annotated[float, typer.Option(help="Command rate [Hz].")] = 20.0,
+    simulate: Annotated[
+        Path | None, typer.Option(help="Also drive it on the embedded car and record this MCAP log.")
+    ] = None,
+    car: Annotated[str, typer.Option(help="Car to simulate (preset or .toml).")] = "real-car",
+    seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
+) -> None:
+    """Write the standard identification manoeuvre (speed steps up and down, held to settle)."""
+    from f110nav.logs.identify import excitation
+
+    try:
+        require_range("--rate", rate, low=1.0, high=1000.0, unit="Hz")
+    except ConfigError as error:
+        fail(str(error))
+    times, speeds = excitation(rate)
+    out.write_text("t,cmd_velocity\n" + "".join(f"{t:.4f},{v:.4f}\n" for t, v in zip(times, speeds, strict=True)))
+    console.print(f"manoeuvre: {times.size} commands over {times[-1]:.1f} s written to {out}")
+    if simulate is None:
+        return
+    from f110nav.logs.excite import run_excitation
+
+    try:
+        profile = load_car(car)
+    except ConfigError as error:
+        _config_error(error, car_file=True)
+    recorder = _recorder(simulate)
+    try:
+        run_excitation(profile, seed=seed, rate=rate, observer=recorder)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    console.print(f"simulated on {profile.name}: log recorded to {simulate}")
+
+
+@app.command()
+def identify(
+    log: Annotated[Path, typer.Argument(help="The excitation log: .mcap, a rosbag2 folder, a ROS 1 .bag or .csv.")],
+    out: Annotated[Path, typer.Option(help="Where to write the identified car profile (.toml).")] = Path("car.toml"),
+    true_distance: Annotated[
+        float | None, typer.Option(help="The distance the car really drove [m] (measured): gives the odometry scale.")
+    ] = None,
+    plot: Annotated[Path | None, typer.Option(help="Plot of measured vs model speed (PNG/SVG/PDF).")] = None,
+) -> None:
+    """Identify dead time, speed loop and odometry scale from one excitation log."""
+    from f110nav.logs.identify import IdentificationError, model_speed
+    from f110nav.logs.identify import identify as fit
+    from f110nav.logs.io import LogError, read_speed_log
+    from f110nav.sim.presets import car_to_toml
+
+    try:
+        speed_log = read_speed_log(log)
+        result = fit(speed_log, true_distance=true_distance)
+    except (LogError, IdentificationError) as error:
+        fail(f"cannot identify from {log}: {error}")
+    except ConfigError as error:
+        fail(str(error))
+    car_model = result.car(name=f"identified from {log.name}")
+    out.write_text(car_to_toml(car_model, description=f"identified by f110nav from {log.name}"))
+    from rich.table import Table
+
+    table = Table(title=f"identified from {log}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_row("dead time (sensor + actuation)", f"{result.dead_time * 1000:.1f} ms")
+    for key, value in result.speed_loop.to_dict().items():
+        table.add_row(f"speed loop {key}", str(value) if isinstance(value, str) else f"{value:.4g}")
+    table.add_row("odometry scale", f"{result.odometry_scale:.4f}" + ("" if true_distance else " (no --true-distance)"))
+    table.add_row("odometry speed / model speed", f"{result.speed_gain:.4f}")
+    for name, rms in result.alternatives.items():
+        table.add_row(f"rms speed residual, {name}", f"{rms * 1000:.2f} mm/s")
+    table.add_row("odometry samples", str(result.samples))
+    console.print(table)
+    console.print(f"car profile written to {out}")
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        model = result.speed_gain * model_speed(speed_log, result.dead_time, result.speed_loop)
+        fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
+        ax.step(speed_log.command_time, speed_log.command, where="post", label="command", lw=1)
+        ax.plot(speed_log.odom_time, speed_log.odom_speed, ".", ms=3, label="odometry speed")
+        ax.plot(
+            speed_log.odom_time, model, label=f"model ({result.speed_loop.kind}, dead {result.dead_time * 1000:.0f} ms)"
+        )
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("speed [m/s]")
+        ax.legend()
+        fig.savefig(plot, dpi=110)
+        plt.close(fig)
+        console.print(f"fit plot written to {plot}")
 
 
 ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)

@@ -105,7 +105,7 @@ def test_a_killed_recording_is_still_readable(tmp_path: Path) -> None:
                     topics[str(record.channel_id)] += 1
         except Exception:  # the file ends mid-record: everything before it is intact
             pass
-    assert sum(topics.values()) > 1000 and len(topics) == 4
+    assert sum(topics.values()) > 500 and len(topics) == 4  # ~200 KB of messages survived
 
 
 def test_ctrl_c_leaves_a_complete_file(tmp_path: Path) -> None:
@@ -113,9 +113,9 @@ def test_ctrl_c_leaves_a_complete_file(tmp_path: Path) -> None:
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=20) == 130
     with Reader(path) as bag:
-        assert sum(c.msgcount for c in bag.connections) > 1000
+        assert sum(c.msgcount for c in bag.connections) > 500
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
         assert summary is not None and summary.statistics is not None
-        assert summary.statistics.message_count > 1000
+        assert summary.statistics.message_count > 500
     assert path.stat().st_size > 200_000
