@@ -20,11 +20,13 @@ def run_excitation(
     sim = CarSimulator(car, seed=seed, start_time=0.0)
     odom_t: list[float] = []
     odom_v: list[float] = []
+    odom_xy: list[tuple[float, float]] = []
     for t, v in zip(times, speeds, strict=True):
         sim.advance_to(float(t))
         for msg in sim.take_odometry(float(t)):
             odom_t.append(msg.stamp)
             odom_v.append(msg.vel[0])
+            odom_xy.append(msg.loc)
             if observer is not None:
                 observer.odometry(msg)
         command = DriveCommand(float(v), 0.0)
@@ -33,4 +35,16 @@ def run_excitation(
             observer.command(float(t), command)
             observer.true_pose(float(t), *sim.pose)
             observer.status(float(t), _IDLE, command)
-    return SpeedLog(times.astype(float), speeds.astype(float), np.asarray(odom_t), np.asarray(odom_v))
+    # Let the car come to rest and the last odometry arrive before the log ends.
+    end = float(times[-1]) + 1.0 + car.latency.total
+    sim.send(DriveCommand(0.0, 0.0), float(times[-1]))
+    sim.advance_to(end)
+    for msg in sim.take_odometry(end):
+        odom_t.append(msg.stamp)
+        odom_v.append(msg.vel[0])
+        odom_xy.append(msg.loc)
+        if observer is not None:
+            observer.odometry(msg)
+    return SpeedLog(
+        times.astype(float), speeds.astype(float), np.asarray(odom_t), np.asarray(odom_v), np.asarray(odom_xy)
+    )

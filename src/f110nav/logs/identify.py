@@ -41,6 +41,7 @@ class SpeedLog:
     command: NDArray[np.float64]  # m/s
     odom_time: NDArray[np.float64]  # s, odometry stamps
     odom_speed: NDArray[np.float64]  # m/s, as odometry reports it
+    odom_xy: NDArray[np.float64] | None = None  # m, odometry positions (n x 2), when logged
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,20 @@ def identify(log: SpeedLog, *, true_distance: float | None = None, max_dead_time
 
 
 def odometry_travel(log: SpeedLog) -> float:
-    """Distance [m] odometry says was driven: its speed integrated over its stamps."""
+    """Distance [m] odometry says was driven.
+
+    From the positions when logged (the manoeuvre is driven straight: from the mean pose at
+    rest before to the mean pose at rest after, so position noise averages out); else the speed
+    integrated over the stamps.
+    """
+    if log.odom_xy is not None and len(log.odom_xy) >= 2:
+        # Average the poses while standing before and after (the manoeuvre starts and ends at rest).
+        moving = np.flatnonzero(np.abs(log.odom_speed) > 1e-3)
+        if moving.size:
+            first, last = int(moving[0]), int(moving[-1])
+            start = log.odom_xy[: max(first, 1)].mean(axis=0)
+            end = log.odom_xy[last + 1 :].mean(axis=0) if last + 1 < len(log.odom_xy) else log.odom_xy[-1]
+            return float(np.hypot(*(end - start)))
     return float(np.trapezoid(np.abs(log.odom_speed), log.odom_time))
 
 

@@ -42,7 +42,16 @@ def _read_csv(path: Path) -> SpeedLog:
             missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
             if missing:
                 raise LogError(f"{path}: missing CSV column(s) {', '.join(missing)} (need {', '.join(CSV_COLUMNS)})")
-            rows = [(float(r["t"]), float(r["cmd_velocity"]), float(r["odom_speed"])) for r in reader]
+            rows = [
+                (
+                    float(r["t"]),
+                    float(r["cmd_velocity"]),
+                    float(r["odom_speed"]),
+                    float(r["odom_x"]),
+                    float(r["odom_y"]),
+                )
+                for r in reader
+            ]
     except (ValueError, KeyError) as error:
         if isinstance(error, LogError):
             raise
@@ -50,7 +59,7 @@ def _read_csv(path: Path) -> SpeedLog:
     if not rows:
         raise LogError(f"{path}: the CSV has no rows")
     data = np.asarray(rows)
-    return SpeedLog(data[:, 0], data[:, 1], data[:, 0].copy(), data[:, 2])
+    return SpeedLog(data[:, 0], data[:, 1], data[:, 0].copy(), data[:, 2], data[:, 3:5].copy())
 
 
 def _read_bag(path: Path) -> SpeedLog:
@@ -58,7 +67,7 @@ def _read_bag(path: Path) -> SpeedLog:
 
     from f110nav.logs.recorder import typestore
 
-    odom: list[tuple[float, float]] = []
+    odom: list[tuple[float, float, float, float]] = []
     commands: list[tuple[float, float]] = []
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:
@@ -73,7 +82,8 @@ def _read_bag(path: Path) -> SpeedLog:
                 msg: Any = reader.deserialize(raw, connection.msgtype)
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 if connection.topic == ODOM_TOPIC:
-                    odom.append((stamp, msg.twist.twist.linear.x))
+                    position = msg.pose.pose.position
+                    odom.append((stamp, msg.twist.twist.linear.x, position.x, position.y))
                 elif hasattr(msg, "velocity"):
                     commands.append((stamp or timestamp * 1e-9, msg.velocity))
                 else:
@@ -86,4 +96,4 @@ def _read_bag(path: Path) -> SpeedLog:
         raise LogError(f"{path}: empty ({len(odom)} odometry, {len(commands)} command messages)")
     o = np.asarray(odom)
     c = np.asarray(commands)
-    return SpeedLog(c[:, 0], c[:, 1], o[:, 0], o[:, 1])
+    return SpeedLog(c[:, 0], c[:, 1], o[:, 0], o[:, 1], o[:, 2:4].copy())
