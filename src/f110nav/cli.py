@@ -5,6 +5,7 @@ Bad values end in one line naming the option and its allowed range, exit code 2,
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import sys
@@ -12,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, NoReturn
 
+import numpy as np
 import typer
 from rich.console import Console
 
@@ -318,6 +320,75 @@ def identify(
         fig.savefig(plot, dpi=110)
         plt.close(fig)
         console.print(f"fit plot written to {plot}")
+
+
+@app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="A drive log: .mcap, a rosbag2 folder, a ROS 1 .bag or .csv.")],
+    goal: Annotated[
+        float | None, typer.Option(help="The goal [m] (default: the distance the log's odometry moved).")
+    ] = None,
+    curvature: Annotated[float, typer.Option(help="Arc curvature of the goal [1/m].")] = 0.0,
+    car: Annotated[str, typer.Option(help="Car profile the controller is told (preset or .toml).")] = "ut-automata",
+    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s].")] = 1.0,
+    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2].")] = 4.0,
+    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2].")] = 4.0,
+    plot: Annotated[Path | None, typer.Option(help="Plot of would-have-commanded vs sent.")] = None,
+) -> None:
+    """Run f110nav on a log's recorded odometry: what it would have commanded vs what was sent."""
+    from f110nav.logs.io import LogError, read_drive_log
+    from f110nav.logs.replay import logged_travel
+    from f110nav.logs.replay import replay as run_replay
+
+    try:
+        drive_log = read_drive_log(log)
+    except LogError as error:
+        fail(f"cannot replay {log}: {error}")
+    if len(drive_log.odometry) < 2:
+        fail(f"cannot replay {log}: it has {len(drive_log.odometry)} odometry message(s)")
+    stamps = [m.stamp for m in drive_log.odometry]
+    if any(b <= a for a, b in itertools.pairwise(stamps)):
+        fail(f"cannot replay {log}: odometry stamps are not increasing (out of order or duplicated)")
+    try:
+        profile = load_car(car)
+    except ConfigError as error:
+        _config_error(error, car_file=True)
+    try:
+        limits = MotionLimits(max_speed, max_accel, max_decel, max_curvature=profile.max_curvature)
+        target = logged_travel(drive_log) if goal is None else goal
+        validate_goal(target, curvature, limits)
+        rate = 1.0 / float(np.median(np.diff(drive_log.command_time))) if drive_log.command_time.size > 1 else 20.0
+        nav = navigation_for(profile, limits, min(rate, 1000.0))
+        result = run_replay(drive_log, nav, goal=target, curvature=curvature)
+    except ConfigError as error:
+        _config_error(error)
+    from rich.table import Table
+
+    table = Table(title=f"replay of {log}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_row("goal", f"{target:.4f} m")
+    table.add_row("commands compared", str(result.time.size))
+    table.add_row("rms (would - sent)", f"{result.rms_difference:.4f} m/s")
+    table.add_row("max |would - sent|", f"{result.max_difference:.4f} m/s")
+    table.add_row("peak sent / would", f"{np.max(np.abs(result.sent)):.3f} / {np.max(np.abs(result.would)):.3f} m/s")
+    table.add_row("last phase", result.phases[-1] if result.phases else "-")
+    console.print(table)
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
+        ax.step(result.time, result.sent, where="post", label="sent (log)")
+        ax.step(result.time, result.would, where="post", label="f110nav would command")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("velocity command [m/s]")
+        ax.legend()
+        fig.savefig(plot, dpi=110)
+        plt.close(fig)
+        console.print(f"plot written to {plot}")
 
 
 ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)

@@ -111,12 +111,14 @@ def _messages(store: Any, log: SpeedLog, odom: Any, drive: Any) -> list[tuple[in
                 t["amrl_msgs/msg/AckermannCurvatureDriveMsg"](header=header(s), velocity=v, curvature=0.0),
             )
         )
-    for s, v in zip(log.odom_time, log.odom_speed, strict=True):
+    positions = log.odom_xy if log.odom_xy is not None else np.zeros((log.odom_time.size, 2))
+    heading = float(np.arctan2(*(positions[-1] - positions[0])[::-1]))  # the drives here are straight
+    for s, v, (px, py) in zip(log.odom_time, log.odom_speed, positions, strict=True):
         vec = t["geometry_msgs/msg/Vector3"]
         twist = t["geometry_msgs/msg/Twist"](linear=vec(x=v, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
         pose = t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            position=t["geometry_msgs/msg/Point"](x=float(px), y=float(py), z=0.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(heading / 2), w=np.cos(heading / 2)),
         )
         msg = t["nav_msgs/msg/Odometry"](
             header=header(s), child_frame_id="base_footprint",
@@ -136,16 +138,14 @@ def test_ros2_bags_written_by_rosbags_are_read(tmp_path: Path, plugin: StoragePl
     assert abs(identify(again).dead_time) <= 0.005
 
 
-def test_ros1_bags_written_by_rosbags_are_read(tmp_path: Path) -> None:
-    log = run_excitation(load_car("ut-automata"), seed=3)
-    ros1 = get_typestore(Stores.ROS1_NOETIC)
+def _write_ros1(path: Path, log: SpeedLog) -> None:
     from rosbags.typesys import get_types_from_msg
 
     from f110nav.logs.definitions import custom_msg_definitions
 
+    ros1 = get_typestore(Stores.ROS1_NOETIC)
     text = custom_msg_definitions()["amrl_msgs/msg/AckermannCurvatureDriveMsg"]
     ros1.register(get_types_from_msg(text, "amrl_msgs/msg/AckermannCurvatureDriveMsg"))
-    path = tmp_path / "course.bag"
     with Ros1Writer(path) as writer:
         odom = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ros1)
         drive = writer.add_connection(
@@ -153,6 +153,12 @@ def test_ros1_bags_written_by_rosbags_are_read(tmp_path: Path) -> None:
         )
         for when, conn, msg in _messages(ros1, log, odom, drive):
             writer.write(conn, when, ros1.serialize_ros1(msg, conn.msgtype))
+
+
+def test_ros1_bags_written_by_rosbags_are_read(tmp_path: Path) -> None:
+    log = run_excitation(load_car("ut-automata"), seed=3)
+    path = tmp_path / "course.bag"
+    _write_ros1(path, log)
     again = read_speed_log(path)
     assert again.odom_time.size == log.odom_time.size
     assert np.allclose(again.command, log.command)
@@ -195,3 +201,32 @@ def test_excite_simulate_identify_drive_end_to_end(tmp_path: Path) -> None:
     assert profile.latency.total == pytest.approx(0.17, abs=1e-3)
     assert (tmp_path / "fit.png").read_bytes()[:4] == b"\x89PNG"
     cli("drive", "2", "--car", "car.toml", "--no-plot", "--json")
+
+
+def test_replay_of_a_ros1_bag_a_ros2_bag_and_a_csv(tmp_path: Path) -> None:
+    """`f110nav replay` on logs written by rosbags (and a CSV) of a drive by the course's seed."""
+    seed_log = tmp_path / "seed.mcap"
+    drive = [sys.executable, "-m", "f110nav.cli", "drive", "2", "--controller", "seed-1.1"]
+    subprocess.run([*drive, "--record", str(seed_log), "--no-plot"], check=True, capture_output=True)
+    log = read_speed_log(seed_log)
+    _write_ros2(tmp_path / "ros2", StoragePlugin.SQLITE3, log)
+    _write_ros1(tmp_path / "course.bag", log)
+    csv_path = tmp_path / "drive.csv"
+    in_force = np.searchsorted(log.command_time, log.odom_time, side="right") - 1
+    sent = log.command[np.maximum(in_force, 0)]  # the command in force at each odometry message
+    assert log.odom_xy is not None
+    yaw = float(np.arctan2(*(log.odom_xy[-1] - log.odom_xy[0])[::-1]))  # a straight drive
+    rows = [
+        f"{t},{u},{x},{y},{yaw},{v}"
+        for t, u, (x, y), v in zip(log.odom_time, sent, log.odom_xy, log.odom_speed, strict=True)
+    ]
+    csv_path.write_text("t,cmd_velocity,odom_x,odom_y,odom_theta,odom_speed\n" + "\n".join(rows) + "\n")
+    for path in (seed_log, tmp_path / "ros2", tmp_path / "course.bag", csv_path):
+        out = subprocess.run(
+            [sys.executable, "-m", "f110nav.cli", "replay", str(path), "--goal", "2"],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert out.returncode == 0, (path, out.stderr)
+        assert "rms (would - sent)" in out.stdout and "warning" not in out.stderr, (path, out.stderr)

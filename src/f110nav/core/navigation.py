@@ -281,6 +281,11 @@ class Navigation:
         phase = _phase(speed, target)
         return self._send(now, velocity, phase, self._note, position, speed, target)
 
+    def override_sent(self, velocity: float) -> None:
+        """The car was sent `velocity` [m/s] instead of the last `run` result (a safety layer,
+        a joystick, or a replayed log): predict through what the car really got."""
+        self._history.replace_last(require_number("velocity", velocity, unit="m/s"))
+
     # -- internals ------------------------------------------------------------------------
     def _measurement(self) -> tuple[float, float, float, float]:
         """(time [s], position [m], speed [m/s], position std [m]) of the newest state known.

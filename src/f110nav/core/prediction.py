@@ -37,6 +37,11 @@ class CommandHistory:
         self._times.append(effect_time)
         self._sent.append(SentCommand(effect_time, velocity))
 
+    def replace_last(self, velocity: float) -> None:
+        """The newest command was not sent as computed: this velocity [m/s] was."""
+        if len(self._sent) > self._start:
+            self._sent[-1] = SentCommand(self._sent[-1].effect_time, velocity)
+
     def clear(self) -> None:
         self._times.clear()
         self._sent.clear()

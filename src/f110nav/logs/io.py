@@ -9,12 +9,16 @@ Problems come back as one LogError naming the file and what is wrong.
 from __future__ import annotations
 
 import csv
+import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from f110nav.logs.identify import SpeedLog
+from f110nav.sim.car import OdometryMsg
 
 CSV_COLUMNS = ("t", "cmd_velocity", "odom_x", "odom_y", "odom_theta", "odom_speed")
 ODOM_TOPIC = "/odom"
@@ -25,8 +29,32 @@ class LogError(ValueError):
     """A log that cannot be read as asked; the message names the file and the problem."""
 
 
+@dataclass(frozen=True)
+class DriveLog:
+    """A recorded drive: the commands as sent and the odometry as received."""
+
+    command_time: NDArray[np.float64]  # s
+    command: NDArray[np.float64]  # m/s
+    curvature: NDArray[np.float64]  # 1/m
+    odometry: list[OdometryMsg]
+
+    def speed_log(self) -> SpeedLog:
+        return SpeedLog(
+            self.command_time,
+            self.command,
+            np.array([m.stamp for m in self.odometry]),
+            np.array([m.vel[0] for m in self.odometry]),
+            np.array([m.loc for m in self.odometry]),
+        )
+
+
 def read_speed_log(path: Path | str) -> SpeedLog:
     """Commands and odometry speeds from a bag or a CSV file."""
+    return read_drive_log(path).speed_log()
+
+
+def read_drive_log(path: Path | str) -> DriveLog:
+    """Commands and full odometry from a bag or a CSV file."""
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file")
@@ -35,23 +63,14 @@ def read_speed_log(path: Path | str) -> SpeedLog:
     return _read_bag(path)
 
 
-def _read_csv(path: Path) -> SpeedLog:
+def _read_csv(path: Path) -> DriveLog:
     try:
         with path.open(newline="", encoding="utf-8") as f:
             reader = csv.DictReader(f)
             missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
             if missing:
                 raise LogError(f"{path}: missing CSV column(s) {', '.join(missing)} (need {', '.join(CSV_COLUMNS)})")
-            rows = [
-                (
-                    float(r["t"]),
-                    float(r["cmd_velocity"]),
-                    float(r["odom_speed"]),
-                    float(r["odom_x"]),
-                    float(r["odom_y"]),
-                )
-                for r in reader
-            ]
+            rows = [tuple(float(r[c]) for c in CSV_COLUMNS) for r in reader]
     except (ValueError, KeyError) as error:
         if isinstance(error, LogError):
             raise
@@ -59,16 +78,17 @@ def _read_csv(path: Path) -> SpeedLog:
     if not rows:
         raise LogError(f"{path}: the CSV has no rows")
     data = np.asarray(rows)
-    return SpeedLog(data[:, 0], data[:, 1], data[:, 0].copy(), data[:, 2], data[:, 3:5].copy())
+    odometry = [OdometryMsg((x, y), th, (v, 0.0), 0.0, t) for t, _, x, y, th, v in data.tolist()]
+    return DriveLog(data[:, 0], data[:, 1], np.zeros(len(data)), odometry)
 
 
-def _read_bag(path: Path) -> SpeedLog:
+def _read_bag(path: Path) -> DriveLog:
     from rosbags.highlevel import AnyReader
 
     from f110nav.logs.recorder import typestore
 
-    odom: list[tuple[float, float, float, float]] = []
-    commands: list[tuple[float, float]] = []
+    odom: list[OdometryMsg] = []
+    commands: list[tuple[float, float, float]] = []
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:
             topics = {c.topic for c in reader.connections}
@@ -82,18 +102,18 @@ def _read_bag(path: Path) -> SpeedLog:
                 msg: Any = reader.deserialize(raw, connection.msgtype)
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 if connection.topic == ODOM_TOPIC:
-                    position = msg.pose.pose.position
-                    odom.append((stamp, msg.twist.twist.linear.x, position.x, position.y))
+                    p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+                    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+                    odom.append(OdometryMsg((p.x, p.y), yaw, (tw.linear.x, tw.linear.y), tw.angular.z, stamp))
                 elif hasattr(msg, "velocity"):
-                    commands.append((stamp or timestamp * 1e-9, msg.velocity))
-                else:
-                    commands.append((stamp or timestamp * 1e-9, msg.drive.speed))
+                    commands.append((stamp or timestamp * 1e-9, msg.velocity, msg.curvature))
+                else:  # ackermann_msgs: keep the steering angle's sign convention out of it
+                    commands.append((stamp or timestamp * 1e-9, msg.drive.speed, 0.0))
     except LogError:
         raise
     except Exception as error:  # rosbags raises its own types for truncated or foreign files
         raise LogError(f"{path}: cannot be read as a bag ({type(error).__name__}: {error})") from None
     if not odom or not commands:
         raise LogError(f"{path}: empty ({len(odom)} odometry, {len(commands)} command messages)")
-    o = np.asarray(odom)
     c = np.asarray(commands)
-    return SpeedLog(c[:, 0], c[:, 1], o[:, 0], o[:, 1], o[:, 2:4].copy())
+    return DriveLog(c[:, 0], c[:, 1], c[:, 2], odom)
