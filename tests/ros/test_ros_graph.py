@@ -56,7 +56,7 @@ class Observer:
         self.node = rclpy.create_node(f"observer_{os.getpid()}")
         self.pose: tuple[float, float, float] | None = None
         self.status: Any = None
-        self.drive: list[tuple[float, float, float]] = []  # (wall time, velocity, curvature)
+        self.drive: list[tuple[float, float, float]] = []  # (publish time [s], velocity, curvature)
         self.node.create_subscription(PoseStamped, "/sim/true_pose", self._on_pose, 10)
         self.node.create_subscription(f110nav_msgs.msg.NavStatus, "/nav/status", self._on_status, 10)
         self.node.create_subscription(
@@ -73,7 +73,9 @@ class Observer:
         self.status = msg
 
     def _on_drive(self, msg: Any) -> None:
-        self.drive.append((time.monotonic(), msg.velocity, msg.curvature))
+        # The node's own publish time (system clock), so delays on this side do not count.
+        sent = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.drive.append((sent, msg.velocity, msg.curvature))
 
     def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -136,8 +138,8 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
         # Odometry source dies while driving: the command must be 0 within 0.3 s.
         observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=2.0, curvature=0.0))
         assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
+        killed = time.time()
         stop(sim, signal.SIGKILL)
-        killed = time.monotonic()
         assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
         first_zero = next(t for t, v, _ in observer.drive if t >= killed and v == 0.0)
         assert first_zero - killed <= 0.3
