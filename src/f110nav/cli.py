@@ -418,6 +418,10 @@ def ros_nav(
     max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2].")] = 4.0,
     rate: Annotated[float, typer.Option(help="Control rate [Hz].")] = 20.0,
     raw: Annotated[bool, typer.Option("--raw", help="No state estimator.")] = False,
+    record: Annotated[Path | None, typer.Option(help="Record odometry, commands and status (.mcap).")] = None,
+    maneuver: Annotated[
+        Path | None, typer.Option(help="Send this manoeuvre CSV (t, cmd_velocity) open loop (`f110nav excite`).")
+    ] = None,
 ) -> None:
     """The navigation node (extra arguments go to ROS, e.g. --ros-args -p wheelbase:=0.33)."""
     from f110nav.ros.nav_node import NavSettings, run_nav_node
@@ -436,7 +440,23 @@ def ros_nav(
             validate_goal(goal, curvature, nav.limits)
     except ConfigError as error:
         _config_error(error)
-    run_nav_node(settings, goal=None if goal is None else (goal, curvature), car=profile, args=["f110nav", *ctx.args])
+    if record is not None and record.suffix != ".mcap":
+        fail(f"--record must end in .mcap, got {str(record)!r}")
+    plan = None
+    if maneuver is not None:
+        try:
+            data = np.loadtxt(maneuver, delimiter=",", skiprows=1, ndmin=2)
+            plan = (data[:, 0], data[:, 1])
+        except (OSError, ValueError, IndexError) as error:
+            fail(f"--maneuver {str(maneuver)!r} is not a t,cmd_velocity CSV ({error})")
+    run_nav_node(
+        settings,
+        goal=None if goal is None else (goal, curvature),
+        car=profile,
+        args=["f110nav", *ctx.args],
+        record=None if record is None else str(record),
+        maneuver=plan,
+    )
 
 
 @ros_app.command("sim", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})

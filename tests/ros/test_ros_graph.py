@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -179,3 +180,25 @@ def test_bad_parameters_and_malformed_goals_are_rejected_while_driving(observer:
     finally:
         stop(nav)
         stop(sim)
+
+
+def test_the_node_drives_the_manoeuvre_and_its_recording_identifies_the_car(tmp_path: Path, observer: Observer) -> None:
+    from f110nav.logs.identify import identify
+    from f110nav.logs.io import read_speed_log
+
+    maneuver, log = tmp_path / "maneuver.csv", tmp_path / "ros.mcap"
+    subprocess.run([sys.executable, "-m", "f110nav.cli", "excite", "--out", str(maneuver)], check=True, env=ENV)
+    sim = start("sim")
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
+    nav = start("nav", "--maneuver", str(maneuver), "--record", str(log), "--rate", "20")
+    try:
+        # 10.8 s of manoeuvre; wait until the car has stopped at its end.
+        assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 7.0, timeout=30)
+        observer.spin_until(lambda: False, timeout=3.0)
+    finally:
+        stop(nav)
+        stop(sim)
+    result = identify(read_speed_log(log))
+    assert result.speed_loop.kind == "rate_limited"  # the UT AUTOmata car slews at 9 m/s^2
+    assert result.speed_loop.to_dict()["accel"] == pytest.approx(9.0, rel=0.1)
+    assert result.dead_time < 0.03  # no latency in the car: only DDS and the 5 ms step

@@ -43,10 +43,12 @@ def typestore() -> Any:
 class DriveRecorder:
     """Context manager writing one drive; methods take simulator times [s]."""
 
-    def __init__(self, path: Path | str) -> None:
+    def __init__(self, path: Path | str, *, epoch: float = LOG_EPOCH_S) -> None:
+        """`epoch` [s] is added to every time (0 for ROS times, which are already absolute)."""
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
+        self._epoch = epoch
         self._file: IO[bytes] = self.path.open("wb")
         self._store = typestore()
         self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
@@ -72,7 +74,7 @@ class DriveRecorder:
     def odometry(self, msg: OdometryMsg) -> None:
         t = self._types
         x, y = msg.loc
-        header = t.std_msgs__msg__Header(stamp=_time(t, msg.stamp), frame_id="odom")
+        header = t.std_msgs__msg__Header(stamp=self._time(msg.stamp), frame_id="odom")
         pose = t.geometry_msgs__msg__Pose(
             position=t.geometry_msgs__msg__Point(x=x, y=y, z=0.0), orientation=_quaternion(t, msg.angle)
         )
@@ -91,7 +93,7 @@ class DriveRecorder:
 
     def command(self, now: float, command: DriveCommand) -> None:
         t = self._types
-        header = t.std_msgs__msg__Header(stamp=_time(t, now), frame_id="base_link")
+        header = t.std_msgs__msg__Header(stamp=self._time(now), frame_id="base_link")
         msg = t.amrl_msgs__msg__AckermannCurvatureDriveMsg(
             header=header, velocity=float(command.velocity), curvature=float(command.curvature)
         )
@@ -99,7 +101,7 @@ class DriveRecorder:
 
     def true_pose(self, now: float, x: float, y: float, theta: float) -> None:
         t = self._types
-        header = t.std_msgs__msg__Header(stamp=_time(t, now), frame_id="world")
+        header = t.std_msgs__msg__Header(stamp=self._time(now), frame_id="world")
         pose = t.geometry_msgs__msg__Pose(
             position=t.geometry_msgs__msg__Point(x=x, y=y, z=0.0), orientation=_quaternion(t, theta)
         )
@@ -108,7 +110,7 @@ class DriveRecorder:
     def status(self, now: float, status: NavStatus, command: DriveCommand) -> None:
         t = self._types
         msg = t.f110nav_msgs__msg__NavStatus(
-            header=t.std_msgs__msg__Header(stamp=_time(t, now), frame_id=""),
+            header=t.std_msgs__msg__Header(stamp=self._time(now), frame_id=""),
             phase=status.phase.value,
             reason=status.reason,
             goal=status.goal,
@@ -137,9 +139,16 @@ class DriveRecorder:
     def _types(self) -> Any:
         return _TypeNamespace(self._store)
 
+    def _time(self, time_s: float) -> Any:
+        sec, nanosec = divmod(self._nanoseconds(time_s), 1_000_000_000)
+        return self._types.builtin_interfaces__msg__Time(sec=sec, nanosec=nanosec)
+
+    def _nanoseconds(self, time_s: float) -> int:
+        return max(0, round((time_s + self._epoch) * 1e9))
+
     def _write(self, topic: str, msg: object, time_s: float) -> None:
         data = self._store.serialize_cdr(msg, TOPICS[topic])
-        stamp = _nanoseconds(time_s)
+        stamp = self._nanoseconds(time_s)
         self._sequence += 1
         self._writer.add_message(
             channel_id=self._channels[topic],
@@ -158,15 +167,6 @@ class _TypeNamespace:
 
     def __getattr__(self, name: str) -> Any:
         return self._store.types[name.replace("__", "/")]
-
-
-def _nanoseconds(time_s: float) -> int:
-    return max(0, round((time_s + LOG_EPOCH_S) * 1e9))
-
-
-def _time(types: Any, time_s: float) -> Any:
-    sec, nanosec = divmod(_nanoseconds(time_s), 1_000_000_000)
-    return types.builtin_interfaces__msg__Time(sec=sec, nanosec=nanosec)
 
 
 def _quaternion(types: Any, yaw: float) -> Any:

@@ -11,13 +11,15 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from f110nav.core.limits import Latency, MotionLimits
-from f110nav.core.navigation import Navigation, validate_goal
+from f110nav.core.navigation import DriveCommand, Navigation, validate_goal
 from f110nav.core.speed_loop import speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
 from f110nav.ros import configure_environment, spin_until_signalled
 from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, stamp_to_seconds, yaw_of
-from f110nav.sim.car import CarModel
+from f110nav.sim.car import CarModel, OdometryMsg
 from f110nav.sim.presets import estimator_config_for
 
 DRIVE_CONVENTIONS = ("amrl", "ackermann")
@@ -110,14 +112,26 @@ def run_nav_node(
     goal: tuple[float, float] | None = None,
     car: CarModel | None = None,
     args: list[str] | None = None,
+    record: str | None = None,
+    maneuver: tuple[Any, Any] | None = None,
 ) -> None:
-    """Run the node until SIGINT/SIGTERM; publish a zero command before exiting."""
+    """Run the node until SIGINT/SIGTERM; publish a zero command before exiting.
+
+    `record`: also write an MCAP log of odometry, commands and status. `maneuver`: (times [s],
+    speeds [m/s]) sent open loop from the first odometry on, instead of the controller (the
+    identification manoeuvre); 0 after its end.
+    """
     configure_environment()
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = _make_node(settings, goal, car)
+    recorder = None
+    if record:
+        from f110nav.logs.recorder import DriveRecorder
+
+        recorder = DriveRecorder(record, epoch=0.0)
+    node = _make_node(settings, goal, car, recorder, maneuver)
     try:
         spin_until_signalled(node)
     finally:
@@ -125,9 +139,17 @@ def run_nav_node(
         rclpy.spin_once(node, timeout_sec=0.05)  # let DDS send it
         node.destroy_node()
         rclpy.try_shutdown()
+        if recorder is not None:
+            recorder.close()
 
 
-def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: CarModel | None) -> Any:
+def _make_node(
+    settings: NavSettings,
+    goal: tuple[float, float] | None,
+    car: CarModel | None,
+    recorder: Any = None,
+    maneuver: tuple[Any, Any] | None = None,
+) -> Any:
     import ackermann_msgs.msg
     import amrl_msgs.msg
     import f110nav_msgs.msg
@@ -157,6 +179,7 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
             if s.trigger == "odometry":
                 self.timer.cancel()  # commands answer odometry messages instead
             self._pending_goal = goal is not None
+            self._maneuver_start: float | None = None
 
         def _read_parameters(self, base: NavSettings) -> NavSettings:
             values = {name: self.get_parameter(name).value for name in vars(base)}
@@ -184,13 +207,18 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
 
         def _on_odom(self, msg: Any) -> None:
             p, t = msg.pose.pose, msg.twist.twist
-            self.nav.update_odometry(
-                loc=(p.position.x, p.position.y),
-                angle=yaw_of(p.orientation),
-                vel=(t.linear.x, t.linear.y),
-                ang_vel=t.angular.z,
-                stamp=stamp_to_seconds(msg.header.stamp),
+            odom = OdometryMsg(
+                (p.position.x, p.position.y),
+                yaw_of(p.orientation),
+                (t.linear.x, t.linear.y),
+                t.angular.z,
+                stamp_to_seconds(msg.header.stamp),
             )
+            self.nav.update_odometry(**odom.kwargs())
+            if recorder is not None:
+                recorder.odometry(odom)
+            if maneuver is not None and self._maneuver_start is None:
+                self._maneuver_start = self.get_clock().now().nanoseconds * 1e-9
             if self._pending_goal and self._goal is not None:
                 self.nav.set_goal(*self._goal)
                 self._pending_goal = False
@@ -215,12 +243,18 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
             """One control step; `answering`: the odometry stamp it answers (trigger=odometry)."""
             now = self.get_clock().now().nanoseconds * 1e-9
             cmd = self.nav.run(now=now)
+            if maneuver is not None:
+                cmd = DriveCommand(self._maneuver_speed(now), 0.0)
+                self.nav.override_sent(cmd.velocity)
             status = self.nav.status
             if status.phase.value == "stale" and now - self._warned_stale > 1.0:
                 self._warned_stale = now
                 self.get_logger().warning(f"commanding 0: {status.reason}")
             stamp = now if answering is None else stamp_to_seconds(answering)
             self.publish(cmd.velocity, cmd.curvature, stamp)
+            if recorder is not None:
+                recorder.command(now, cmd)
+                recorder.status(now, status, cmd)
             out = f110nav_msgs.msg.NavStatus()
             seconds_to_stamp(now, out.header.stamp)
             out.phase, out.reason = status.phase.value, status.reason
@@ -230,6 +264,14 @@ def _make_node(settings: NavSettings, goal: tuple[float, float] | None, car: Car
             out.command_velocity, out.done = cmd.velocity, status.done
             out.rejected_odometry = status.rejected_odometry
             self.status_pub.publish(out)
+
+        def _maneuver_speed(self, now: float) -> float:
+            assert maneuver is not None
+            if self._maneuver_start is None:
+                return 0.0
+            times, speeds = maneuver
+            i = int(np.searchsorted(times, now - self._maneuver_start, side="right")) - 1
+            return 0.0 if i < 0 or i >= len(speeds) - 1 else float(speeds[i])
 
         def publish(self, velocity: float, curvature: float, now: float) -> None:
             if self.settings.drive == "amrl":
