@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from f110nav.core.limits import Latency
 from f110nav.core.speed_loop import FirstOrder, RateLimited, SpeedLoop
 from f110nav.errors import ConfigError
-from f110nav.sim.car import CarModel, OdometryErrors
+from f110nav.sim.car import CarModel
 
 #: Speed levels [m/s] of the standard manoeuvre and how long each is held [s].
 EXCITATION_LEVELS = (0.0, 0.5, 1.0, 0.2, 1.5, 0.6, 2.0, 1.0, 0.0)
@@ -57,13 +57,12 @@ class Identification:
     def car(self, base: CarModel | None = None, *, name: str = "identified") -> CarModel:
         """A car profile with what was identified (the rest from `base`)."""
         base = CarModel() if base is None else base
-        odometry = replace(base.odometry, scale_error=self.odometry_scale - 1.0)
         return replace(
             base,
             name=name,
             speed_loop=self.speed_loop,
             latency=Latency(sensor=0.0, actuation=self.dead_time),
-            odometry=odometry if isinstance(odometry, OdometryErrors) else base.odometry,
+            odometry=replace(base.odometry, scale_error=self.odometry_scale - 1.0),
         )
 
 
