@@ -66,6 +66,8 @@ def main() -> None:
             "-p",
             "trigger:=odometry",
             "-p",
+            "executor:=events",
+            "-p",
             "odom_timeout:=10.0",
         ],
         env=os.environ.copy(),

@@ -86,6 +86,23 @@ class Observer:
                 return True
         return False
 
+    def send_goal(self, distance: float, curvature: float = 0.0, *, timeout: float = 15.0) -> bool:
+        """Publish a goal once matched, and again only if the node never showed it.
+
+        A goal is relative to where the car is when it arrives, so it must not be repeated once
+        received; volatile QoS can drop one sent right after matching, hence the wait and retry.
+        """
+        goal = f110nav_msgs.msg.DriveGoal(distance=distance, curvature=curvature)
+        deadline = time.monotonic() + timeout
+        if not self.spin_until(lambda: self.goal_pub.get_subscription_count() >= 1, timeout=timeout):
+            return False
+        self.spin_until(lambda: False, timeout=0.5)  # let matching settle both ways
+        while time.monotonic() < deadline:
+            self.goal_pub.publish(goal)
+            if self.spin_until(lambda: self.status is not None and self.status.goal == distance, timeout=3.0):
+                return True
+        return False
+
     def travel(self, curvature: float) -> float:
         """True distance along the arc from the sim's start pose (world origin)."""
         assert self.pose is not None
@@ -131,13 +148,11 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
     nav = start("nav", "--goal", "3.0", "--rate", "40")
     try:
         assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 0.5, timeout=20)
-        goal = f110nav_msgs.msg.DriveGoal(distance=0.5, curvature=0.0)
-        observer.goal_pub.publish(goal)
-        assert observer.spin_until(lambda: observer.status is not None and observer.status.goal == 0.5, timeout=5)
+        assert observer.send_goal(0.5)
         assert observer.spin_until(lambda: observer.status.done, timeout=20)
         assert observer.pose is not None and observer.pose[0] < 2.0  # the 3 m goal was replaced
         # Odometry source dies while driving: the command must be 0 within 0.3 s.
-        observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=2.0, curvature=0.0))
+        assert observer.send_goal(2.0)
         assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
         killed = time.time()
         stop(sim, signal.SIGKILL)
@@ -171,8 +186,12 @@ def test_bad_parameters_and_malformed_goals_are_rejected_while_driving(observer:
         result = future.result().results[0]
         assert not result.successful
         assert "max_speed" in result.reason and "(0, inf)" in result.reason
-        observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=math.nan, curvature=0.0))
-        observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=1.0, curvature=50.0))
+        assert observer.spin_until(lambda: observer.goal_pub.get_subscription_count() >= 1, timeout=10)
+        observer.spin_until(lambda: False, timeout=0.3)  # matched both ways
+        for _ in range(3):
+            observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=math.nan, curvature=0.0))
+            observer.goal_pub.publish(f110nav_msgs.msg.DriveGoal(distance=1.0, curvature=50.0))
+            observer.spin_until(lambda: False, timeout=0.1)
         assert observer.spin_until(lambda: observer.status is not None and observer.status.done, timeout=20)
         assert observer.status.goal == 1.0
         assert abs(1.0 - observer.travel(0.0)) <= 2e-3

@@ -59,6 +59,7 @@ class DriveRecorder:
             schema = self._writer.register_schema(name=typename, encoding="ros2msg", data=text.encode())
             self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema)
         self._sequence = 0
+        self._last_log = 0
         self._last_flush = -math.inf
         self.closed = False
 
@@ -149,10 +150,13 @@ class DriveRecorder:
     def _write(self, topic: str, msg: object, time_s: float) -> None:
         data = self._store.serialize_cdr(msg, TOPICS[topic])
         stamp = self._nanoseconds(time_s)
+        # Log time = when written (never decreasing, as unindexed readers need); the header keeps
+        # the message's own stamp (odometry arrives stamped in the past).
+        self._last_log = log_time = max(stamp, self._last_log)
         self._sequence += 1
         self._writer.add_message(
             channel_id=self._channels[topic],
-            log_time=stamp,
+            log_time=log_time,
             publish_time=stamp,
             data=bytes(data),
             sequence=self._sequence,

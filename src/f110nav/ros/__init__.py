@@ -15,22 +15,25 @@ def configure_environment() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def spin_until_signalled(node: Any, *, period: float = 0.05) -> None:
+def spin_until_signalled(node: Any, *, period: float = 0.05, events: bool = False) -> None:
     """Spin `node` until SIGINT/SIGTERM, then return (so the caller can still publish).
 
-    rclpy's EventsExecutor where this rclpy has it (lower latency), else the
-    SingleThreadedExecutor; the signal handler only sets a flag, checked between spins.
+    `events`: rclpy's EventsExecutor (lower message latency, where this rclpy has it) instead of
+    the SingleThreadedExecutor, which keeps fast timers (the simulator's 5 ms step) on time. The
+    signal handler only sets a flag, checked between spins.
     """
     import signal
 
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    try:
-        from rclpy.experimental.events_executor import EventsExecutor
+    executor: Any = SingleThreadedExecutor()
+    if events:
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
 
-        executor: Any = EventsExecutor()
-    except ImportError:  # older rclpy
-        executor = SingleThreadedExecutor()
+            executor = EventsExecutor()
+        except ImportError:  # older rclpy
+            pass
     executor.add_node(node)
     stop = {"requested": False}
 

@@ -48,6 +48,7 @@ class NavSettings:
     estimator: bool = True
     drive: str = "amrl"
     trigger: str = "timer"  # "timer": run at control_rate; "odometry": run on every odometry message
+    executor: str = "single"  # "single": SingleThreadedExecutor; "events": EventsExecutor (lower latency)
     wheelbase: float = 0.324
     odom_topic: str = "/odom"
     amrl_topic: str = "/ackermann_curvature_drive"
@@ -79,6 +80,8 @@ class NavSettings:
             raise ConfigError("drive", "one of " + ", ".join(DRIVE_CONVENTIONS), self.drive)
         if self.trigger not in ("timer", "odometry"):
             raise ConfigError("trigger", "timer or odometry", self.trigger)
+        if self.executor not in ("single", "events"):
+            raise ConfigError("executor", "single or events", self.executor)
         require_range("wheelbase", self.wheelbase, low=0.0, high=10.0, low_open=True, unit="m")
         for topic in ("odom_topic", "amrl_topic", "ackermann_topic", "goal_topic", "status_topic"):
             if not getattr(self, topic):
@@ -133,7 +136,7 @@ def run_nav_node(
         recorder = DriveRecorder(record, epoch=0.0)
     node = _make_node(settings, goal, car, recorder, maneuver)
     try:
-        spin_until_signalled(node)
+        spin_until_signalled(node, events=settings.executor == "events")
     finally:
         node.publish_zero()
         rclpy.spin_once(node, timeout_sec=0.05)  # let DDS send it

@@ -27,7 +27,7 @@ def run_sim_node(
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = _make_node(car, seed, wheelbase, sim_time)
     try:
-        spin_until_signalled(node)
+        spin_until_signalled(node, period=0.01)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
