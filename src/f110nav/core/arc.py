@@ -22,7 +22,9 @@ def arc_step(curvature: float, length: float) -> tuple[float, float, float]:
     stays exact for curvatures down to zero (sin(k s) / k loses digits as k -> 0).
     """
     half = 0.5 * curvature * length
-    chord = length if half == 0.0 else length * math.sin(half) / half
+    # sin(h)/h = 1 - h^2/6 + ...: below 1e-8 the correction is under 1e-16 (and a subnormal h
+    # would lose digits in the division).
+    chord = length if abs(half) < 1e-8 else length * math.sin(half) / half
     return chord * math.cos(half), chord * math.sin(half), 2.0 * half
 
 
