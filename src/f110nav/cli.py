@@ -22,7 +22,7 @@ from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.navigation import Controller, validate_goal
 from f110nav.errors import ConfigError, require_range
 from f110nav.sim.car import CarModel
-from f110nav.sim.closed_loop import run_drive
+from f110nav.sim.closed_loop import DriveResult, run_drive
 from f110nav.sim.presets import load_car, navigation_for
 
 if TYPE_CHECKING:
@@ -209,7 +209,7 @@ def drive(
             recorder.close()
     plot_note = ""
     if not no_plot:
-        plot_note = _write_plot(result, limits, plot, f"{controller} on {car_model.name}")
+        plot_note = _write_plot(result, limits, plot)
     if as_json:
         summary = {"controller": controller, "car": car_model.name, **result.summary()}
         if not no_plot and not plot_note.startswith("plot skipped"):
@@ -534,16 +534,13 @@ def _pairs(option: str, text: str | None, names: tuple[str, ...], *, need: int) 
     return dict(zip(names, values, strict=False))
 
 
-def _write_plot(result: object, limits: MotionLimits, path: Path, title: str) -> str:
+def _write_plot(result: DriveResult, limits: MotionLimits, path: Path) -> str:
     try:
         import matplotlib  # noqa: F401
 
         from f110nav.report import plot_drive
     except ImportError:
         return "plot skipped: matplotlib is not installed (pip install 'f110nav[plot]')"
-    from f110nav.sim.closed_loop import DriveResult
-
-    assert isinstance(result, DriveResult)
     if path.suffix.lower() not in (".png", ".svg", ".pdf"):
         fail(f"--plot: must end in .png, .svg or .pdf, got {str(path)!r}")
     plot_drive(result, limits, path, title="")

@@ -52,3 +52,13 @@ def require_range(
 
 def _unit(unit: str) -> str:
     return f" {unit}" if unit else ""
+
+
+def validate_fields(obj: object, prefix: str, ranges: dict[str, tuple[float, float, str]]) -> None:
+    """Check and normalise fields of a frozen dataclass: {name: (low, high, unit)}, closed ranges.
+
+    Errors name the field as `prefix.name`, as a profile file spells it.
+    """
+    for name, (low, high, unit) in ranges.items():
+        value = require_range(f"{prefix}.{name}", getattr(obj, name), low=low, high=high, unit=unit)
+        object.__setattr__(obj, name, value)

@@ -27,7 +27,7 @@ from enum import StrEnum
 
 from f110nav.core.prediction import CommandHistory, predict
 from f110nav.core.speed_loop import SpeedLoop
-from f110nav.errors import ConfigError, require_range
+from f110nav.errors import ConfigError, validate_fields
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class EstimatorConfig:
     regular_stamps: bool = True
 
     def __post_init__(self) -> None:
-        checks = {
+        ranges = {
             "position_noise": (1e-6, 1.0, "m"),
             "speed_noise": (0.0, 1.0, ""),
             "speed_noise_floor": (1e-6, 1.0, "m/s"),
@@ -60,9 +60,7 @@ class EstimatorConfig:
             "gate": (2.0, 100.0, "sigma"),
             "min_gate": (0.0, 10.0, "m"),
         }
-        for name, (low, high, unit) in checks.items():
-            value = require_range(f"estimator.{name}", getattr(self, name), low=low, high=high, unit=unit)
-            object.__setattr__(self, name, value)
+        validate_fields(self, "estimator", ranges)
         if not isinstance(self.regular_stamps, bool):
             raise ConfigError("estimator.regular_stamps", "true or false", self.regular_stamps)
 

@@ -28,7 +28,7 @@ from f110nav.core.limits import Latency
 from f110nav.core.navigation import DriveCommand
 from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import RateLimited, SpeedLoop
-from f110nav.errors import ConfigError, require_range
+from f110nav.errors import ConfigError, require_range, validate_fields
 
 
 @dataclass(frozen=True)
@@ -46,13 +46,13 @@ class OdometryErrors:
     scale_error: float = 0.0
 
     def __post_init__(self) -> None:
-        for name, high, unit in (("position_noise", 1.0, "m"), ("heading_noise", 1.0, "rad"), ("speed_noise", 1.0, "")):
-            object.__setattr__(
-                self, name, require_range(f"odometry.{name}", getattr(self, name), low=0.0, high=high, unit=unit)
-            )
-        object.__setattr__(
-            self, "scale_error", require_range("odometry.scale_error", self.scale_error, low=-0.5, high=0.5)
-        )
+        ranges = {
+            "position_noise": (0.0, 1.0, "m"),
+            "heading_noise": (0.0, 1.0, "rad"),
+            "speed_noise": (0.0, 1.0, ""),
+            "scale_error": (-0.5, 0.5, ""),
+        }
+        validate_fields(self, "odometry", ranges)
 
 
 @dataclass(frozen=True)
@@ -83,9 +83,11 @@ class OdometryFaults:
     stall_duration: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("drop_rate", "burst_rate", "duplicate_rate", "reorder_rate"):
-            object.__setattr__(self, name, require_range(f"faults.{name}", getattr(self, name), low=0.0, high=1.0))
         ranges = {
+            "drop_rate": (0.0, 1.0, ""),
+            "burst_rate": (0.0, 1.0, ""),
+            "duplicate_rate": (0.0, 1.0, ""),
+            "reorder_rate": (0.0, 1.0, ""),
             "burst_length": (0.0, 10.0, "s"),
             "stamp_jitter": (0.0, 0.1, "s"),
             "speed_quantum": (0.0, 1.0, "m/s"),
@@ -94,9 +96,7 @@ class OdometryFaults:
             "jump_theta": (-math.pi, math.pi, "rad"),
             "stall_duration": (0.0, 1e4, "s"),
         }
-        for name, (low, high, unit) in ranges.items():
-            value = require_range(f"faults.{name}", getattr(self, name), low=low, high=high, unit=unit)
-            object.__setattr__(self, name, value)
+        validate_fields(self, "faults", ranges)
         for name in ("jump_time", "stall_time"):
             value = getattr(self, name)
             if not (isinstance(value, float) and value == math.inf):
