@@ -17,7 +17,8 @@ import numpy as np
 import typer
 from rich.console import Console
 
-from f110nav.baselines import SeedCheckpoint11, SeedCheckpoint12
+from f110nav.baselines.ruckig_online import load_ruckig
+from f110nav.controllers import CONTROLLERS, make_controller
 from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.navigation import Controller, validate_goal
 from f110nav.errors import ConfigError, require_range
@@ -64,7 +65,6 @@ _OPTION_OF = {
     "faults.stall_time": "--stall",
     "faults.stall_duration": "--stall",
 }
-_CONTROLLERS = ("f110nav", "seed-1.1", "seed-1.2")
 _FAULTS = "Odometry errors and faults (override the car profile)"
 
 
@@ -110,7 +110,10 @@ def drive(
         str, typer.Option(help="Car preset (ut-automata, real-car) or a profile .toml file.")
     ] = "ut-automata",
     controller: Annotated[
-        str, typer.Option(help="Controller: f110nav, or the course baselines seed-1.1 and seed-1.2.")
+        str,
+        typer.Option(
+            help="Controller: f110nav, or a baseline: seed-1.1 / seed-1.2 (the course's), ruckig (needs the extra)."
+        ),
     ] = "f110nav",
     raw: Annotated[bool, typer.Option("--raw", help="f110nav on raw odometry (no state estimator).")] = False,
     seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
@@ -155,8 +158,8 @@ def drive(
     ] = None,
 ) -> None:
     """Drive DISTANCE metres on the embedded simulator and report error, time and limits."""
-    if controller not in _CONTROLLERS:
-        fail(f"--controller: must be one of {', '.join(_CONTROLLERS)}, got {controller!r}")
+    if controller not in CONTROLLERS:
+        fail(f"--controller: must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     try:
         profile = load_car(car)
     except ConfigError as error:
@@ -391,6 +394,74 @@ def replay(
         console.print(f"plot written to {plot}")
 
 
+_SWEEP_CAPTION = "viol.: drives with a limit violation; over.: passed the goal by > 1 mm; done: controller finished"
+
+
+@app.command()
+def sweep(
+    spec: Annotated[Path, typer.Argument(help="Sweep spec (.toml): [sweep], [axes], [plot] tables.")],
+    out: Annotated[Path, typer.Option(help="CSV with one row per drive.")] = Path("results.csv"),
+    plot: Annotated[Path | None, typer.Option(help="Heatmap of error and T - T* (PNG, SVG or PDF).")] = None,
+    executor: Annotated[str, typer.Option(help="local (this machine's cores) or dask.")] = "local",
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address (default: a LocalCluster on 127.0.0.1).")
+    ] = None,
+    workers: Annotated[int, typer.Option(help="Worker processes (local pool or LocalCluster).")] = 2,
+) -> None:
+    """Run every scenario of SPEC; write the CSV, print a summary table, optionally a heatmap."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from f110nav.sweep import EXECUTORS, load_spec, plan_chunks, run_dask, run_local
+    from f110nav.sweep.output import SUMMARY_COLUMNS, summary, write_csv, write_heatmap
+
+    if executor not in EXECUTORS:
+        fail(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if scheduler is not None and executor != "dask":
+        fail("--scheduler needs --executor dask")
+    if not 1 <= workers <= 256:
+        fail(f"--workers must be a whole number in [1, 256], got {workers}")
+    try:
+        parsed = load_spec(spec)
+        tasks = plan_chunks(parsed.scenarios, parsed.engine, parsed.chunk)
+    except ConfigError as error:
+        fail(f"{spec}: {error.field} must be {error.allowed}, got {error.value!r}")
+    if plot is not None and parsed.plot_axes is None:
+        fail(f"--plot needs two axes: set [plot] x and y in {spec} (or vary two axes)")
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        fail(f"--plot must end in .png, .svg or .pdf, got {str(plot)!r}")
+    if plot is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            fail("--plot needs matplotlib: pip install 'f110nav[plot]'")
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=err_console, transient=False) as bar:
+        job = bar.add_task(f"sweep ({executor})", total=len(parsed.scenarios))
+
+        def advance(n: int) -> None:
+            bar.advance(job, n)
+
+        try:
+            if executor == "dask":
+                rows = run_dask(tasks, scheduler=scheduler, workers=workers, progress=advance)
+            else:
+                rows = run_local(tasks, workers=workers, progress=advance)
+        except ConfigError as error:
+            fail(f"{error.field} must be {error.allowed}")
+    write_csv(rows, out)
+    from rich.table import Table
+
+    table = Table(title=f"{spec.name}: {len(rows)} drives -> {out}", caption=_SWEEP_CAPTION)
+    for name in SUMMARY_COLUMNS:
+        table.add_column(name, justify="left" if name == "controller" else "right", no_wrap=name == "controller")
+    for line in summary(rows):
+        table.add_row(*line)
+    console.print(table)
+    if plot is not None and parsed.plot_axes is not None:
+        write_heatmap(rows, *parsed.plot_axes, plot)
+        console.print(f"heatmap: {plot}")
+
+
 ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)
 app.add_typer(ros_app, name="ros")
 
@@ -507,11 +578,14 @@ def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | No
 def _controller(
     name: str, limits: MotionLimits, latency: Latency, rate: float, car: CarModel, *, raw: bool = False
 ) -> Controller:
-    if name == "seed-1.1":
-        return SeedCheckpoint11(limits, latency, control_rate=rate)
-    if name == "seed-1.2":
-        return SeedCheckpoint12(limits, latency, control_rate=rate)
-    return navigation_for(car, limits, rate, latency=latency, raw=raw)
+    if name == "f110nav" and raw:
+        name = "f110nav-raw"
+    if name == "ruckig":
+        try:
+            load_ruckig()
+        except ConfigError as error:
+            fail(f"--controller ruckig needs {error.allowed}")
+    return make_controller(name, car=car, limits=limits, control_rate=rate, latency=latency)
 
 
 def _with_faults(car: CarModel, *, odometry: dict[str, float | None], faults: dict[str, float | None]) -> CarModel:

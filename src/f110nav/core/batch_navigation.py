@@ -1,0 +1,190 @@
+"""`Navigation` on raw odometry for N one-dimensional cars at once (numpy arrays, no I/O).
+
+The batch form of the controller for sweeps and benchmarks: the same prediction through the
+commands in flight, the same control law and the same done / settle rules as `Navigation`
+with `estimator=None`, elementwise, so each car's commands equal what `Navigation` would send
+it alone. Odometry is the signed travel along the path (what `Navigation` gets by projecting
+the pose on the goal's arc). All cars of a batch share one control rate and tick together.
+The estimator (Kalman filter, stamp smoothing, jump detection) has no batch form yet.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from f110nav.core.batch_law import BatchPlan
+from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
+from f110nav.core.navigation import _FOREVER_S
+from f110nav.core.prediction import TIME_EPS
+from f110nav.core.speed_loop import SpeedLoop
+from f110nav.core.vector_loop import Array, VectorLoop
+from f110nav.errors import ConfigError
+
+#: Numeric codes of the phases a batch reports (a subset of `navigation.Phase`).
+BatchPhase = IntEnum("BatchPhase", "IDLE NO_ODOMETRY STALE DRIVE SETTLE DONE")
+
+
+class BatchNavigation:
+    """N raw-odometry `Navigation`s with one control rate; inputs and outputs are arrays.
+
+    limits, latency (what each controller assumes), loops (each car's speed-loop model as the
+    controller sees it, with its command clamp), odometry_scale: one per car. tolerance [m],
+    odom_timeout [s], rest_speed [m/s] and rearm_distance [m] as in `Navigation`.
+    """
+
+    def __init__(
+        self,
+        limits: Sequence[MotionLimits],
+        latency: Sequence[Latency],
+        loops: Sequence[SpeedLoop],
+        control_rate: float,
+        *,
+        odometry_scale: Sequence[float] | None = None,
+        tolerance: float = 0.001,
+        odom_timeout: float = 0.25,
+        rest_speed: float = 0.01,
+        rearm_distance: float = 0.02,
+    ) -> None:
+        n = len(limits)
+        if len(latency) != n or len(loops) != n:
+            raise ConfigError("latency/loops", f"one per car ({n})", (len(latency), len(loops)))
+        self.size = n
+        self.period = 1.0 / validate_control_rate(control_rate)
+        self.tolerance, self.odom_timeout = tolerance, odom_timeout
+        self.rest_speed, self.rearm_distance = rest_speed, rearm_distance
+        self.sensor = np.array([lat.sensor for lat in latency], dtype=float)
+        self.actuation = np.array([lat.actuation for lat in latency], dtype=float)
+        scale = [1.0] * n if odometry_scale is None else list(odometry_scale)
+        self.scale = np.array(scale, dtype=float)
+        self.loop = VectorLoop(loops)
+        self.plan = BatchPlan(
+            max_speed=np.array([lim.max_speed for lim in limits], dtype=float),
+            max_accel=np.array([lim.max_accel for lim in limits], dtype=float),
+            max_decel=np.array([lim.max_decel for lim in limits], dtype=float),
+            loop=self.loop,
+            period=np.full(n, self.period),
+        )
+        # Commands in flight: a ring of the last `slots` commands (all cars send every tick).
+        longest = float(np.max(self.sensor + self.actuation, initial=0.0)) + odom_timeout
+        self.slots = math.ceil(longest / self.period) + 3
+        self._effect = np.full((n, self.slots), np.nan)  # s, when each command takes effect
+        self._sent = np.zeros((n, self.slots))  # m/s
+        self._count = 0  # commands recorded per car so far
+        self.goal = np.full(n, np.nan)  # m along the path from the origin; nan: no goal
+        self.origin = np.full(n, np.nan)  # m, raw odometry position the goal is measured from
+        self.odom_position = np.full(n, np.nan)  # m, newest raw odometry travel
+        self.odom_speed = np.zeros(n)  # m/s, newest raw odometry speed
+        self.odom_stamp = np.full(n, -np.inf)  # s
+        self.done = np.zeros(n, dtype=bool)
+        self.phase = np.full(n, BatchPhase.IDLE, dtype=np.int8)
+        self.predicted = np.zeros(n)  # m at effect time of the last command
+
+    def take(self, idx: NDArray[np.intp]) -> BatchNavigation:
+        """The controllers of the cars at `idx` (drop finished cars from a batch)."""
+        new = object.__new__(BatchNavigation)
+        for name, value in vars(self).items():
+            setattr(new, name, value[idx] if isinstance(value, np.ndarray) else value)
+        new.loop = self.loop.take(idx)
+        new.plan = self.plan.take(idx)
+        new.size = len(idx)
+        return new
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def set_goal(self, distance: Array) -> None:
+        """Drive `distance` [m] (signed), measured from each car's newest odometry."""
+        self.goal = np.asarray(distance, dtype=float).copy()
+        self.origin = self.odom_position.copy()  # nan where none yet: the first one anchors
+        self.done[:] = False
+
+    def update_odometry(self, idx: NDArray[np.intp], position: Array, speed: Array, stamp: Array) -> None:
+        """Newest odometry of the cars at `idx`: travel [m], speed [m/s], stamp [s] (increasing)."""
+        self.odom_position[idx] = position
+        self.odom_speed[idx] = speed
+        self.odom_stamp[idx] = stamp
+        unanchored = idx[np.isnan(self.origin[idx]) & ~np.isnan(self.goal[idx])]
+        self.origin[unanchored] = self.odom_position[unanchored]
+
+    # -- the control step -----------------------------------------------------------------------
+    def run(self, now: float) -> Array:
+        """Velocity commands [m/s] to send at `now` [s]; call it once per control period."""
+        n = self.size
+        velocity = np.zeros(n)
+        has = np.isfinite(self.odom_stamp)
+        stale = has & (now - self.odom_stamp > self.odom_timeout)
+        no_goal = np.isnan(self.goal)
+        self.phase[:] = np.where(~has, BatchPhase.NO_ODOMETRY, np.where(stale, BatchPhase.STALE, BatchPhase.IDLE))
+        idx = np.flatnonzero(has & ~stale & ~no_goal)
+        if idx.size:
+            velocity[idx] = self._control(idx, now)
+        self._record(now, velocity)
+        return velocity
+
+    def _control(self, idx: NDArray[np.intp], now: float) -> Array:
+        sub = self if idx.size == self.size else self.take(idx)
+        scale = sub.scale
+        measured_at = sub.odom_stamp - sub.sensor
+        measured = (sub.odom_position - sub.origin) / scale
+        measured_speed = sub.odom_speed / scale
+        position, speed, zero_since = sub._predict(measured, measured_speed, measured_at, now + sub.actuation)
+        goal = sub.goal
+        to_go = goal - position
+        measured_error = goal - measured
+        done = sub.done & ~(np.abs(measured_error) > self.rearm_distance)
+        at_rest = (np.abs(measured_speed) <= self.rest_speed) & zero_since
+        done |= at_rest & (np.abs(measured_error) <= self.tolerance)
+        stopped = (np.abs(speed) <= self.rest_speed) & zero_since
+        settle = ~done & (np.abs(to_go) <= self.tolerance) & (stopped | sub._quiet(speed))
+        velocity = np.zeros(idx.size)
+        drive = np.flatnonzero(~done & ~settle)
+        if drive.size:
+            plan = sub.plan if drive.size == idx.size else sub.plan.take(drive)
+            target = plan.target_speed(to_go[drive], speed[drive], np.full(drive.size, 0.1 * self.tolerance))
+            command = plan.loop.command_for(speed[drive], target, plan.period)
+            velocity[drive] = np.where(np.isfinite(command), command, 0.0)
+        self.done[idx] = done
+        self.predicted[idx] = position
+        self.phase[idx] = np.where(done, BatchPhase.DONE, np.where(settle, BatchPhase.SETTLE, BatchPhase.DRIVE))
+        return velocity
+
+    def _predict(
+        self, position: Array, speed: Array, measured_at: Array, until: Array
+    ) -> tuple[Array, Array, NDArray[np.bool_]]:
+        """State at `until` pushed through the commands in flight (see `prediction.predict`),
+        and whether every command from the one in effect at `measured_at` on is zero."""
+        t, s, v, u = measured_at.copy(), position.copy(), speed.copy(), speed.copy()
+        zero_since = np.ones(self.size, dtype=bool)
+        halted = np.zeros(self.size, dtype=bool)
+        for j in range(max(self._count - self.slots, 0), self._count):
+            col = j % self.slots
+            effect, sent = self._effect[:, col], self._sent[:, col]
+            in_effect_then = effect <= measured_at + TIME_EPS
+            zero_since = np.where(in_effect_then, sent == 0.0, zero_since & (sent == 0.0))
+            taken = ~halted & (effect <= t + TIME_EPS)
+            u = np.where(taken, sent, u)
+            halted |= ~taken & (effect >= until - TIME_EPS)
+            move = ~halted & ~taken
+            if move.any():
+                v_new, ds = self.loop.propagate(v, u, np.where(move, effect - t, 0.0))
+                v, s = np.where(move, v_new, v), np.where(move, s + ds, s)
+                t, u = np.where(move, effect, t), np.where(move, sent, u)
+        rest = until > t
+        v_end, ds = self.loop.propagate(v, u, np.where(rest, until - t, 0.0))
+        return np.where(rest, s + ds, s), np.where(rest, v_end, v), zero_since
+
+    def _quiet(self, speed: Array) -> NDArray[np.bool_]:
+        """Would commanding 0 now move each car less than 1 % of the tolerance?"""
+        negligible = 0.01 * self.tolerance
+        roll = np.abs(self.loop.propagate(speed, np.zeros_like(speed), np.full(speed.shape, _FOREVER_S))[1])
+        quiet: NDArray[np.bool_] = (np.abs(speed) * self.period <= negligible) & (roll <= negligible)
+        return quiet
+
+    def _record(self, now: float, velocity: Array) -> None:
+        col = self._count % self.slots
+        self._effect[:, col] = now + self.actuation
+        self._sent[:, col] = velocity
+        self._count += 1

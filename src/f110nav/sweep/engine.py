@@ -1,0 +1,95 @@
+"""Running a sweep's scenarios: car by car (`run_drive`) or many at once (the batch engine).
+
+The batch engine evaluates `f110nav-raw` (the controller's batch form); every other
+controller runs car by car. A scenario's row depends only on the scenario (its seed included),
+never on the chunk or worker that ran it, so every executor gives the same CSV.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from f110nav.controllers import make_controller
+from f110nav.errors import ConfigError
+from f110nav.sim.batch import OUTCOME_FIELDS, DriveSpec, outcome_of, run_batch
+from f110nav.sim.car import OdometryFaults
+from f110nav.sim.closed_loop import DriveResult, run_drive
+from f110nav.sweep.spec import Scenario
+
+BATCH_CONTROLLER = "f110nav-raw"
+_BATCH_CHUNK = 5000
+_SINGLE_CHUNK = 16
+
+Row = dict[str, object]
+
+
+def batchable(scenario: Scenario) -> bool:
+    """Can the batch engine run this scenario (its controller, rate and faults)?"""
+    if scenario.controller != BATCH_CONTROLLER:
+        return False
+    car = scenario.car()
+    per_step = 1.0 / (scenario.control_rate * car.step)
+    whole = abs(per_step - round(per_step)) <= 1e-9 and round(per_step) >= 1
+    faults = car.faults
+    return whole and faults == OdometryFaults(drop_rate=faults.drop_rate)
+
+
+def plan_chunks(scenarios: Sequence[Scenario], engine: str, chunk: int = 0) -> list[tuple[str, list[Scenario]]]:
+    """Split scenarios into (engine, scenarios) tasks, deterministically."""
+    batch: dict[float, list[Scenario]] = {}
+    single: list[Scenario] = []
+    for s in scenarios:
+        if engine != "single" and batchable(s):
+            batch.setdefault(s.control_rate, []).append(s)
+        elif engine == "batch":
+            raise ConfigError(
+                "sweep.engine",
+                f'"auto" or "single" for this sweep (the batch engine runs {BATCH_CONTROLLER} at rates '
+                "whose period is a whole number of simulator steps, with no faults but drops)",
+                f"batch (scenario {s.index}: {s.controller} at {s.control_rate:g} Hz)",
+            )
+        else:
+            single.append(s)
+    tasks: list[tuple[str, list[Scenario]]] = []
+    for group in batch.values():
+        size = chunk or _BATCH_CHUNK
+        tasks += [("batch", group[i : i + size]) for i in range(0, len(group), size)]
+    size = chunk or _SINGLE_CHUNK
+    tasks += [("single", single[i : i + size]) for i in range(0, len(single), size)]
+    return tasks
+
+
+def run_task(task: tuple[str, list[Scenario]]) -> list[Row]:
+    """Rows of one task (a picklable top-level function, for process pools and Dask)."""
+    engine, scenarios = task
+    if engine == "batch":
+        return _run_batch(scenarios)
+    return [_row(s, outcome_of(_drive(s)), "single") for s in scenarios]
+
+
+def _drive(s: Scenario) -> DriveResult:
+    car = s.car()
+    limits = s.limits()
+    controller = make_controller(
+        s.controller, car=car, limits=limits, control_rate=s.control_rate, latency=s.assumed_latency(car)
+    )
+    return run_drive(controller, car, distance=s.distance, limits=limits, control_rate=s.control_rate, seed=s.seed)
+
+
+def _run_batch(scenarios: Sequence[Scenario]) -> list[Row]:
+    specs = []
+    for s in scenarios:
+        car = s.car()
+        specs.append(DriveSpec(s.distance, s.limits(), car, latency=s.assumed_latency(car), seed=s.seed))
+    out = run_batch(specs, scenarios[0].control_rate)
+    return [_row(s, {k: float(out[k][i]) for k in OUTCOME_FIELDS}, "batch") for i, s in enumerate(scenarios)]
+
+
+def _row(s: Scenario, outcome: dict[str, float], engine: str) -> Row:
+    row: Row = dict(s.values())
+    row.update(outcome)
+    period = outcome["control_period_s"]
+    row["slack_periods"] = (outcome["excess_time_s"] - outcome["dead_time_s"]) / period if period else math.nan
+    row["engine"] = engine
+    return row
