@@ -106,9 +106,10 @@ def outcome_of(result: DriveResult) -> dict[str, float]:
 def run_batch(
     specs: Sequence[DriveSpec], control_rate: float, *, hold: float = 0.5, warmup: float = 0.5
 ) -> dict[str, Array]:
-    """Drive every spec as `run_drive` would (on raw odometry); arrays of `OUTCOME_FIELDS`."""
+    """Drive every spec as `run_drive` would (on raw odometry); arrays of `OUTCOME_FIELDS`,
+    plus `car_steps`: the simulator steps each car took (warm-up included)."""
     if not specs:
-        return {name: np.zeros(0) for name in OUTCOME_FIELDS}
+        return {name: np.zeros(0) for name in (*OUTCOME_FIELDS, "car_steps")}
     return _Batch(specs, control_rate, hold=hold, warmup=warmup).run()
 
 
@@ -207,7 +208,7 @@ class _Batch:
         self.reversal_need = np.zeros(n)
         self.done_at = np.full(n, np.nan)
         self.live = np.ones(n, dtype=bool)
-        self.out = {name: np.zeros(n) for name in OUTCOME_FIELDS}
+        self.out = {name: np.zeros(n) for name in (*OUTCOME_FIELDS, "car_steps")}
         self.out["optimal_time_s"][:] = t_star
         self.out["dead_time_s"][:] = self.sensor + self.actuation
         self.out["control_period_s"][:] = self.period
@@ -357,6 +358,7 @@ class _Batch:
         )
         out["violations"][ids] = violations
         out["completed"][ids] = ~np.isnan(self.done_at[idx])
+        out["car_steps"][ids] = j
         self.live[idx] = False
         if not self.live.any() or (~self.live).mean() >= _COMPACT_FRACTION:
             self._keep(np.flatnonzero(self.live))
