@@ -84,39 +84,40 @@ class TimedRuckig:
         return result
 
 
-def step_costs(drives: int) -> tuple[list[list[str]], dict[str, float]]:
+def step_costs(drives: int) -> list[list[str]]:
+    """Rows: controller, ticks, median / p99 / max us per tick, f110nav's median over this one."""
     car = load_car("real-car")
-    rows, medians = [], {}
+    samples: dict[str, list[int]] = {}
     ruckig_calls: list[int] = []
     for name in ("f110nav", "f110nav-raw", "seed-1.1", "seed-1.2", "ruckig"):
-        ticks: list[int] = []
+        samples[name] = []
         for seed in range(drives):
             inner = make_controller(name, car=car, limits=LIMITS, control_rate=RATE)
             if name == "ruckig":
                 timer = TimedRuckig(inner._otg)  # type: ignore[attr-defined]
                 inner._otg = timer  # type: ignore[attr-defined]
+                ruckig_calls_of_drive = timer.calls_ns
             timed = Timed(inner)
             run_drive(timed, car, distance=0.5 + seed % 5, limits=LIMITS, control_rate=RATE, seed=seed)
-            ticks += timed.ticks_ns
+            samples[name] += timed.ticks_ns
             if name == "ruckig":
-                ruckig_calls += timer.calls_ns
-        us = np.array(ticks) / 1000.0
-        medians[name] = float(np.median(us))
-        rows.append([name, str(us.size), f"{np.median(us):.1f}", f"{np.percentile(us, 99):.1f}", f"{us.max():.0f}"])
-    calls = np.array(ruckig_calls) / 1000.0
-    medians["ruckig update()"] = float(np.median(calls))
-    rows.append(
-        [
-            "(Ruckig's own update call)",
-            str(calls.size),
-            f"{np.median(calls):.1f}",
-            f"{np.percentile(calls, 99):.1f}",
-            f"{calls.max():.0f}",
-        ]
-    )
-    for row in rows:
-        row.append(f"{medians['f110nav'] / medians[row[0] if row[0] in medians else 'ruckig update()']:.2f}")
-    return rows, medians
+                ruckig_calls += ruckig_calls_of_drive
+    samples["(Ruckig's own update call)"] = ruckig_calls
+    ours = float(np.median(samples["f110nav"]))
+    rows = []
+    for name, ns in samples.items():
+        us = np.array(ns) / 1000.0
+        rows.append(
+            [
+                name,
+                str(us.size),
+                f"{np.median(us):.1f}",
+                f"{np.percentile(us, 99):.1f}",
+                f"{us.max():.0f}",
+                f"{ours / 1000.0 / float(np.median(us)):.2f}",
+            ]
+        )
+    return rows
 
 
 def specs_for(n: int) -> list[DriveSpec]:
@@ -158,7 +159,7 @@ def main() -> None:
     parser.add_argument("--max-cars", type=int, default=100_000)
     args = parser.parse_args()
     print("# Compute\n")
-    rows, _ = step_costs(args.drives)
+    rows = step_costs(args.drives)
     print(f"## Control step cost (real-car, {args.drives} drives per controller, 20 Hz)\n")
     print(markdown(("controller", "ticks", "median us", "p99 us", "max us", "f110nav median / this"), rows), "\n")
     single = single_throughput(20)

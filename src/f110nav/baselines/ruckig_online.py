@@ -14,6 +14,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from f110nav.baselines.seed_checkpoint_1_1 import mirrored_status
 from f110nav.core.arc import ArcTracker
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
 from f110nav.core.navigation import DriveCommand, NavStatus, Phase
@@ -105,9 +106,7 @@ class RuckigOnline:
         finished = result == self._result_kind.Finished
         self._done = finished and abs(self._speed) < REST_SPEED_MPS
         phase = Phase.DONE if self._done else (Phase.BRAKE if abs(velocity) < abs(self._speed) else Phase.ACCELERATE)
-        sign = self._sign
-        self._status = NavStatus(
-            phase, reason, sign * self._goal, self._curvature, sign * self._position, sign * self._position,
-            sign * self._speed, sign * (self._goal - self._position), sign * velocity, self._done, 0,
-        )  # fmt: skip
-        return DriveCommand(sign * velocity, self._curvature)
+        self._status = mirrored_status(
+            phase, reason, self._sign, self._goal, self._curvature, self._position, self._speed, velocity, self._done
+        )
+        return DriveCommand(self._sign * velocity, self._curvature)

@@ -24,6 +24,25 @@ from f110nav.core.navigation import DriveCommand, NavStatus, Phase
 LATENCY_TERM_S = 0.1
 
 
+def mirrored_status(
+    phase: Phase,
+    reason: str,
+    sign: float,
+    goal: float,
+    curvature: float,
+    position: float,
+    speed: float,
+    target_speed: float,
+    done: bool,
+) -> NavStatus:
+    """The status of a baseline that drives a negative goal as a mirrored positive one: its
+    goal [m], position [m], speed and target speed [m/s] toward the goal, signed back."""
+    return NavStatus(
+        phase, reason, sign * goal, curvature, sign * position, sign * position,
+        sign * speed, sign * (goal - position), sign * target_speed, done, 0,
+    )  # fmt: skip
+
+
 class SeedController:
     """What the course's controllers share: the `Navigation` interface around `_control`."""
 
@@ -76,12 +95,10 @@ class SeedController:
         if self._braking and self._output == 0.0 and self._speed < 0.01:
             self._done = True
             phase = Phase.DONE
-        sign = self._sign
-        self._status = NavStatus(
-            phase, "", sign * self._target, self._curvature, sign * position, sign * position,
-            sign * self._speed, sign * (self._target - position), sign * self._output, self._done, 0,
-        )  # fmt: skip
-        return DriveCommand(sign * self._output, self._curvature)
+        self._status = mirrored_status(
+            phase, "", self._sign, self._target, self._curvature, position, self._speed, self._output, self._done
+        )
+        return DriveCommand(self._sign * self._output, self._curvature)
 
     def _control(self) -> tuple[float, Phase, float]:
         """(new output speed [m/s], phase, position [m]) for this cycle."""

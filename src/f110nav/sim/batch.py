@@ -113,23 +113,28 @@ def run_batch(
     return _Batch(specs, control_rate, hold=hold, warmup=warmup).run()
 
 
-def _check(specs: Sequence[DriveSpec], period: float) -> tuple[float, int]:
-    step = specs[0].car.step
+def unsupported(car: CarModel, control_rate: float) -> ConfigError | None:
+    """Why the batch engine cannot drive `car` at `control_rate` (None: it can)."""
     clean = OdometryFaults()
+    changed = {k for k in OdometryFaults.__dataclass_fields__ if getattr(car.faults, k) != getattr(clean, k)}
+    if changed - _SUPPORTED_FAULTS:
+        return ConfigError("faults", "only drop_rate in the batch engine (use the single-car engine)", sorted(changed))
+    per_step = 1.0 / (control_rate * car.step)
+    if abs(per_step - round(per_step)) > 1e-9 or round(per_step) < 1:
+        allowed = f"a rate whose period is a whole number of {car.step:g} s steps (batch engine)"
+        return ConfigError("control_rate", allowed, control_rate)
+    return None
+
+
+def _check(specs: Sequence[DriveSpec], control_rate: float) -> tuple[float, int]:
+    step = specs[0].car.step
     for car in {id(s.car): s.car for s in specs}.values():  # cars are usually shared
         if car.step != step:
             raise ConfigError("car.step", f"the same simulator step in one batch ({step:g} s)", car.step)
-        changed = {k for k in OdometryFaults.__dataclass_fields__ if getattr(car.faults, k) != getattr(clean, k)}
-        if changed - _SUPPORTED_FAULTS:
-            raise ConfigError(
-                "faults", "only drop_rate in the batch engine (use the single-car engine)", sorted(changed)
-            )
-    per_step = period / step
-    if abs(per_step - round(per_step)) > 1e-9 or round(per_step) < 1:
-        raise ConfigError(
-            "control_rate", f"a rate whose period is a whole number of {step:g} s steps (batch engine)", 1.0 / period
-        )
-    return step, round(per_step)
+        error = unsupported(car, control_rate)
+        if error is not None:
+            raise error
+    return step, round(1.0 / (control_rate * step))
 
 
 class _Batch:
@@ -138,7 +143,7 @@ class _Batch:
     def __init__(self, specs: Sequence[DriveSpec], control_rate: float, *, hold: float, warmup: float) -> None:
         n = len(specs)
         self.period = 1.0 / control_rate
-        self.step, self.per_tick = _check(specs, self.period)
+        self.step, self.per_tick = _check(specs, control_rate)
         self.hold = hold
         cars = [s.car for s in specs]
         loops = {id(s.car): s.car.controller_speed_loop() for s in specs if s.speed_loop is None}
@@ -156,6 +161,7 @@ class _Batch:
 
         self.ids = np.arange(n)
         self.distance = arr([s.distance for s in specs])
+        self.toward = np.where(self.distance >= 0.0, 1.0, -1.0)  # sign of travel toward the goal
         self.sensor = arr([c.latency.sensor for c in cars])
         self.actuation = arr([c.latency.actuation for c in cars])
         self.car_max_speed = arr([c.max_speed for c in cars])
@@ -295,8 +301,7 @@ class _Batch:
         speed = np.abs(self.v)
         self.peak_speed = np.maximum(self.peak_speed, speed)
         self.last_moving = np.where(speed > REST_SPEED_MPS, boundary, self.last_moving)
-        sign = np.where(self.distance >= 0.0, 1.0, -1.0)
-        self.peak_travel = np.maximum(self.peak_travel, sign * (self.travel - self.at_goal))
+        self.peak_travel = np.maximum(self.peak_travel, self.toward * (self.travel - self.at_goal))
 
     def _sample(self, idx: NDArray[np.intp], now: float) -> None:
         count = self.odom_count[idx]

@@ -12,8 +12,7 @@ from collections.abc import Sequence
 
 from f110nav.controllers import make_controller
 from f110nav.errors import ConfigError
-from f110nav.sim.batch import OUTCOME_FIELDS, DriveSpec, outcome_of, run_batch
-from f110nav.sim.car import OdometryFaults
+from f110nav.sim.batch import OUTCOME_FIELDS, DriveSpec, outcome_of, run_batch, unsupported
 from f110nav.sim.closed_loop import DriveResult, run_drive
 from f110nav.sweep.spec import Scenario
 
@@ -26,13 +25,7 @@ Row = dict[str, object]
 
 def batchable(scenario: Scenario) -> bool:
     """Can the batch engine run this scenario (its controller, rate and faults)?"""
-    if scenario.controller != BATCH_CONTROLLER:
-        return False
-    car = scenario.car()
-    per_step = 1.0 / (scenario.control_rate * car.step)
-    whole = abs(per_step - round(per_step)) <= 1e-9 and round(per_step) >= 1
-    faults = car.faults
-    return whole and faults == OdometryFaults(drop_rate=faults.drop_rate)
+    return scenario.controller == BATCH_CONTROLLER and unsupported(scenario.car(), scenario.control_rate) is None
 
 
 def plan_chunks(scenarios: Sequence[Scenario], engine: str, chunk: int = 0) -> list[tuple[str, list[Scenario]]]:
