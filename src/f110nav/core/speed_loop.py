@@ -22,7 +22,11 @@ from typing import Any, cast
 
 from f110nav.errors import require_range
 
-_BISECTION_STEPS = 80
+#: Root finding for commands: at most this many steps, stopping once the end speed is within
+#: _SPEED_RESIDUAL [m/s] of the target or the bracket is _COMMAND_WIDTH (relative) wide.
+_ROOT_STEPS = 100
+_SPEED_RESIDUAL = 1e-13
+_COMMAND_WIDTH = 1e-14
 
 
 class SpeedLoop(ABC):
@@ -71,20 +75,37 @@ class SpeedLoop(ABC):
         return max(-self.max_command, min(self.max_command, u))
 
     def _bisect_command(self, v0: float, v1: float, dt: float) -> float:
-        # v_end(u) is continuous and non-decreasing in u for every model, so bisection works.
+        # v_end(u) is continuous and non-decreasing in u for every model: bracket the root, then
+        # Illinois regula falsi (superlinear, never leaves the bracket) instead of plain bisection,
+        # which took 80 propagations per call and made reversals cost milliseconds.
         span = abs(v1 - v0) + 1.0
         lo, hi = min(v0, v1) - span, max(v0, v1) + span
         while self.propagate(v0, lo, dt)[0] > v1 and hi - lo < 1e6:
             lo -= 4.0 * (hi - lo)
         while self.propagate(v0, hi, dt)[0] < v1 and hi - lo < 1e6:
             hi += 4.0 * (hi - lo)
-        for _ in range(_BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            if self.propagate(v0, mid, dt)[0] < v1:
-                lo = mid
+        f_lo = self.propagate(v0, lo, dt)[0] - v1
+        f_hi = self.propagate(v0, hi, dt)[0] - v1
+        side = 0
+        u = 0.5 * (lo + hi)
+        for _ in range(_ROOT_STEPS):
+            u = (lo * f_hi - hi * f_lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
+            if not lo < u < hi:
+                u = 0.5 * (lo + hi)
+            f_u = self.propagate(v0, u, dt)[0] - v1
+            if abs(f_u) <= _SPEED_RESIDUAL or hi - lo <= _COMMAND_WIDTH * (1.0 + abs(u)):
+                break
+            if f_u < 0.0:
+                lo, f_lo = u, f_u
+                if side < 0:
+                    f_hi *= 0.5
+                side = -1
             else:
-                hi = mid
-        return 0.5 * (lo + hi)
+                hi, f_hi = u, f_u
+                if side > 0:
+                    f_lo *= 0.5
+                side = 1
+        return u
 
 
 def _validate_max_command(model: SpeedLoop) -> None:

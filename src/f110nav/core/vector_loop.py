@@ -16,10 +16,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, SpeedLoop
+from f110nav.core.speed_loop import (
+    _COMMAND_WIDTH,
+    _ROOT_STEPS,
+    _SPEED_RESIDUAL,
+    FirstOrder,
+    Ideal,
+    RateLimited,
+    SpeedLoop,
+)
 
 Array = NDArray[np.float64]
-_BISECTION_STEPS = 80
 
 
 @dataclass(frozen=True)
@@ -241,13 +248,28 @@ def _first_bisect_command(p: _FirstOrderParams, v0: Array, v1: Array, dt: Array)
     while grow.any():
         hi = np.where(grow, hi + 4.0 * (hi - lo), hi)
         grow &= (end_speed(hi) < v1) & (hi - lo < 1e6)
-    for _ in range(_BISECTION_STEPS):
-        mid = 0.5 * (lo + hi)
-        below = end_speed(mid) < v1
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
-    result: Array = 0.5 * (lo + hi)
-    return result
+    # Illinois regula falsi, each car stopping on its own test (as SpeedLoop._bisect_command).
+    f_lo, f_hi = end_speed(lo) - v1, end_speed(hi) - v1
+    side = np.zeros(v0.shape)
+    u = 0.5 * (lo + hi)
+    live = np.ones(v0.shape, dtype=bool)
+    for _ in range(_ROOT_STEPS):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            guess = np.where(f_hi != f_lo, (lo * f_hi - hi * f_lo) / (f_hi - f_lo), 0.5 * (lo + hi))
+        guess = np.where((lo < guess) & (guess < hi), guess, 0.5 * (lo + hi))
+        u = np.where(live, guess, u)
+        f_u = end_speed(u) - v1
+        live &= ~((np.abs(f_u) <= _SPEED_RESIDUAL) | (hi - lo <= _COMMAND_WIDTH * (1.0 + np.abs(u))))
+        if not live.any():
+            break
+        low = live & (f_u < 0.0)
+        high = live & ~(f_u < 0.0)
+        f_hi = np.where(low & (side < 0), 0.5 * f_hi, f_hi)
+        f_lo = np.where(high & (side > 0), 0.5 * f_lo, f_lo)
+        lo, f_lo = np.where(low, u, lo), np.where(low, f_u, f_lo)
+        hi, f_hi = np.where(high, u, hi), np.where(high, f_u, f_hi)
+        side = np.where(low, -1.0, np.where(high, 1.0, side))
+    return u
 
 
 def _first_braking_excess(p: _FirstOrderParams, dv: Array, dt: Array) -> Array:
