@@ -252,6 +252,12 @@ def _plot_axes(plot: Mapping[str, Any], varying: tuple[str, ...]) -> tuple[str, 
     return str(x), str(y)
 
 
+@lru_cache(maxsize=None)
+def _preset(name: str) -> CarModel:
+    """A preset, read once per process (random latencies make every scenario's car distinct)."""
+    return load_car(name)
+
+
 @lru_cache(maxsize=4096)
 def _car(
     preset: str,
@@ -262,7 +268,7 @@ def _car(
     scale_error: float | None,
 ) -> CarModel:
     """One car object per distinct setting (cheap sweeps; the batch engine shares them)."""
-    base = load_car(preset)
+    base = _preset(preset)
     latency = Latency(
         base.latency.sensor if sensor is None else sensor,
         base.latency.actuation if actuation is None else actuation,
