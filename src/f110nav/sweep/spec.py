@@ -27,7 +27,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from functools import lru_cache
+from functools import cache, lru_cache
 from itertools import product
 from pathlib import Path
 from typing import Any
@@ -252,7 +252,7 @@ def _plot_axes(plot: Mapping[str, Any], varying: tuple[str, ...]) -> tuple[str, 
     return str(x), str(y)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _preset(name: str) -> CarModel:
     """A preset, read once per process (random latencies make every scenario's car distinct)."""
     return load_car(name)
