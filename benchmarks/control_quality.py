@@ -97,7 +97,7 @@ def ahead(rows: list[dict[str, object]]) -> list[str]:
         lines.append(
             f"- vs {name}: median |err| {theirs[0] / max(ours[0], 1e-15):.3g}x smaller, "
             f"p95 {theirs[1] / max(ours[1], 1e-15):.3g}x smaller; median T-T* {theirs[2] - ours[2]:+.3f} s "
-            f"({'f110nav faster' if ours[2] < theirs[2] else 'f110nav SLOWER'})"
+            f"({'f110nav faster' if ours[2] < theirs[2] else 'f110nav SLOWER' if ours[2] > theirs[2] else 'equal'})"
         )
     return lines
 
