@@ -6,11 +6,6 @@ import math
 from typing import Any
 
 
-def stamp_to_seconds(stamp: Any) -> float:
-    """builtin_interfaces/Time -> seconds."""
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
-
-
 def seconds_to_stamp(seconds: float, stamp: Any) -> Any:
     """Fill builtin_interfaces/Time `stamp` from seconds (floor to whole nanoseconds)."""
     total = math.floor(seconds * 1e9 + 0.5)

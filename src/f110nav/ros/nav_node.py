@@ -18,7 +18,8 @@ from f110nav.core.navigation import DriveCommand, Navigation, validate_goal
 from f110nav.core.speed_loop import speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
 from f110nav.ros import configure_environment, spin_until_signalled
-from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, stamp_to_seconds, yaw_of
+from f110nav.ros.cdr import CdrError, Stamp, decode_odometry, encode_ackermann_drive, encode_amrl_drive
+from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, yaw_of
 from f110nav.sim.car import CarModel, OdometryMsg
 from f110nav.sim.presets import estimator_config_for
 
@@ -160,6 +161,7 @@ def _make_node(
     from rcl_interfaces.msg import SetParametersResult
     from rclpy.node import Node
     from rclpy.qos import qos_profile_sensor_data
+    from rclpy.serialization import deserialize_message
 
     class NavNode(Node):  # type: ignore[misc]
         def __init__(self) -> None:
@@ -175,7 +177,9 @@ def _make_node(
             self.amrl_pub = self.create_publisher(amrl_msgs.msg.AckermannCurvatureDriveMsg, s.amrl_topic, 10)
             self.ackermann_pub = self.create_publisher(ackermann_msgs.msg.AckermannDriveStamped, s.ackermann_topic, 10)
             self.status_pub = self.create_publisher(f110nav_msgs.msg.NavStatus, s.status_topic, 10)
-            self.create_subscription(nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, qos_profile_sensor_data)
+            self.create_subscription(
+                nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, qos_profile_sensor_data, raw=True
+            )
             self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
             self.add_on_set_parameters_callback(self._on_parameters)
             self.timer = self.create_timer(1.0 / s.control_rate, self._on_timer)
@@ -208,26 +212,27 @@ def _make_node(
                 self._pending_goal = True
             return SetParametersResult(successful=True)
 
-        def _on_odom(self, msg: Any) -> None:
-            p, t = msg.pose.pose, msg.twist.twist
-            odom = OdometryMsg(
-                (p.position.x, p.position.y),
-                yaw_of(p.orientation),
-                (t.linear.x, t.linear.y),
-                t.angular.z,
-                stamp_to_seconds(msg.header.stamp),
-            )
+        def _on_odom(self, data: bytes) -> None:
+            """Odometry as serialized bytes: decoded with `cdr`, the slow rclpy path only as fallback."""
+            try:
+                stamp, odom = decode_odometry(data)
+            except CdrError:
+                try:
+                    stamp, odom = _odometry_of_message(deserialize_message(data, nav_msgs.msg.Odometry))
+                except Exception as error:
+                    self.get_logger().warning(f"odometry message dropped: {error}", throttle_duration_sec=1.0)
+                    return
             self.nav.update_odometry(**odom.kwargs())
-            if recorder is not None:
-                recorder.odometry(odom)
-            if maneuver is not None and self._maneuver_start is None:
-                self._maneuver_start = self.get_clock().now().nanoseconds * 1e-9
             if self._pending_goal and self._goal is not None:
                 self.nav.set_goal(*self._goal)
                 self._pending_goal = False
             if self.settings.trigger == "odometry":
                 # The command answers this message: its header carries the odometry stamp.
-                self._control(answering=msg.header.stamp)
+                self._control(answering=stamp)
+            if recorder is not None:
+                recorder.odometry(odom)
+            if maneuver is not None and self._maneuver_start is None:
+                self._maneuver_start = self._now()
 
         def _on_goal(self, msg: Any) -> None:
             try:
@@ -242,19 +247,24 @@ def _make_node(
         def _on_timer(self) -> None:
             self._control(answering=None)
 
-        def _control(self, answering: Any) -> None:
-            """One control step; `answering`: the odometry stamp it answers (trigger=odometry)."""
-            now = self.get_clock().now().nanoseconds * 1e-9
+        def _now(self) -> float:
+            return float(self.get_clock().now().nanoseconds) * 1e-9
+
+        def _control(self, answering: Stamp | None) -> None:
+            """One control step; `answering`: the odometry stamp it answers (trigger=odometry).
+
+            The command goes out first: status, warnings and the log come after it.
+            """
+            now = self._now()
             cmd = self.nav.run(now=now)
             if maneuver is not None:
                 cmd = DriveCommand(self._maneuver_speed(now), 0.0)
                 self.nav.override_sent(cmd.velocity)
+            self.publish(cmd.velocity, cmd.curvature, Stamp.of_seconds(now) if answering is None else answering)
             status = self.nav.status
             if status.phase.value == "stale" and now - self._warned_stale > 1.0:
                 self._warned_stale = now
                 self.get_logger().warning(f"commanding 0: {status.reason}")
-            stamp = now if answering is None else stamp_to_seconds(answering)
-            self.publish(cmd.velocity, cmd.curvature, stamp)
             if recorder is not None:
                 recorder.command(now, cmd)
                 recorder.status(now, status, cmd)
@@ -276,23 +286,25 @@ def _make_node(
             i = int(np.searchsorted(times, now - self._maneuver_start, side="right")) - 1
             return 0.0 if i < 0 or i >= len(speeds) - 1 else float(speeds[i])
 
-        def publish(self, velocity: float, curvature: float, now: float) -> None:
+        def publish(self, velocity: float, curvature: float, stamp: Stamp) -> None:
+            """One drive command in the configured convention, as CDR bytes (see `cdr`)."""
             if self.settings.drive == "amrl":
-                msg = amrl_msgs.msg.AckermannCurvatureDriveMsg()
-                seconds_to_stamp(now, msg.header.stamp)
-                msg.header.frame_id = "base_link"
-                msg.velocity, msg.curvature = float(velocity), float(curvature)
-                self.amrl_pub.publish(msg)
+                self.amrl_pub.publish(encode_amrl_drive(stamp, "base_link", velocity, curvature))
             else:
-                stamped = ackermann_msgs.msg.AckermannDriveStamped()
-                seconds_to_stamp(now, stamped.header.stamp)
-                stamped.header.frame_id = "base_link"
-                stamped.drive.speed = float(velocity)
-                stamped.drive.steering_angle = curvature_to_steering(curvature, self.settings.wheelbase)
-                self.ackermann_pub.publish(stamped)
+                steering = curvature_to_steering(curvature, self.settings.wheelbase)
+                self.ackermann_pub.publish(encode_ackermann_drive(stamp, "base_link", velocity, steering))
 
         def publish_zero(self) -> None:
-            curvature = self.nav.status.curvature
-            self.publish(0.0, curvature, self.get_clock().now().nanoseconds * 1e-9)
+            self.publish(0.0, self.nav.status.curvature, Stamp.of_seconds(self._now()))
 
     return NavNode()
+
+
+def _odometry_of_message(msg: Any) -> tuple[Stamp, OdometryMsg]:
+    """A deserialized nav_msgs/Odometry -> (stamp, OdometryMsg): for encodings `cdr` does not read."""
+    p, t = msg.pose.pose, msg.twist.twist
+    stamp = Stamp(int(msg.header.stamp.sec), int(msg.header.stamp.nanosec))
+    odom = OdometryMsg(
+        (p.position.x, p.position.y), yaw_of(p.orientation), (t.linear.x, t.linear.y), t.angular.z, stamp.seconds
+    )
+    return stamp, odom

@@ -12,6 +12,7 @@ from typing import Any
 
 from f110nav.core.navigation import DriveCommand
 from f110nav.ros import configure_environment, spin_until_signalled
+from f110nav.ros.cdr import Stamp, encode_odometry
 from f110nav.ros.convert import seconds_to_stamp, set_yaw, steering_to_curvature
 from f110nav.sim.car import CarModel, CarSimulator, OdometryMsg
 
@@ -98,19 +99,13 @@ def _make_node(car: CarModel, seed: int, wheelbase: float, sim_time: bool) -> An
             self.pose_pub.publish(pose)
 
         def _publish_odometry(self, msg: OdometryMsg) -> None:
-            out = nav_msgs.msg.Odometry()
-            seconds_to_stamp(msg.stamp + self.origin, out.header.stamp)
-            out.header.frame_id, out.child_frame_id = "odom", "base_footprint"
-            out.pose.pose.position.x, out.pose.pose.position.y = msg.loc
-            set_yaw(out.pose.pose.orientation, msg.angle)
-            out.twist.twist.linear.x, out.twist.twist.linear.y = msg.vel
-            out.twist.twist.angular.z = msg.ang_vel
-            self.odom_pub.publish(out)
+            stamp = Stamp.of_seconds(msg.stamp + self.origin)
+            self.odom_pub.publish(encode_odometry(stamp, "odom", "base_footprint", msg))  # CDR bytes: see `cdr`
             tf = geometry_msgs.msg.TransformStamped()
-            tf.header = out.header
-            tf.child_frame_id = "base_footprint"
+            tf.header.stamp.sec, tf.header.stamp.nanosec = stamp
+            tf.header.frame_id, tf.child_frame_id = "odom", "base_footprint"
             tf.transform.translation.x, tf.transform.translation.y = msg.loc
-            tf.transform.rotation = out.pose.pose.orientation
+            set_yaw(tf.transform.rotation, msg.angle)
             self.tf_pub.publish(tf2_msgs.msg.TFMessage(transforms=[tf]))
 
     return SimNode()
