@@ -1,13 +1,23 @@
 """Odometry-in to command-out latency of the navigation node, over DDS on loopback.
 
-Starts `f110nav ros nav` as its own process with trigger=odometry (one command per odometry
-message), publishes a stream of odometry at 40 Hz and at 1 kHz from this process, and times
-each drive command from the odometry it answers (with trigger=odometry the command's header
-carries that odometry's stamp). This process spins an EventsExecutor between sends, so its own
-receive path adds little. Loss counts odometry messages never answered, after both directions
-matched (plus a warm-up).
+This process is the car: a `CarSimulator` (ut-automata) whose true pose goes out as
+`nav_msgs/Odometry` at 40 Hz and at 1 kHz, and which drives on the commands that come back. It
+sends a new goal every 2 s (+1 m, -1 m, ...), so the node under test runs its estimator and the
+time-optimal law while accelerating, braking, stopping and idling. Two nodes are measured side by
+side, each in its own process with `trigger:=odometry` (one command per odometry message, its
+header carrying the odometry's stamp):
 
-    python benchmarks/ros_latency.py
+- `echo`: the least a Python node can do — odometry bytes in, a command with the same stamp out
+  (rclpy + DDS, the floor);
+- `f110nav ros nav` (EventsExecutor).
+
+Latency is read from DDS timestamps on one clock, so this probe's own Python receive path is not
+counted: "sent" = the node's writer stamped the command, "received" = it reached this process's
+DDS reader, both measured from the odometry's publication. Loss counts odometry messages never
+answered, after both directions matched and a warm-up. With two or more CPUs the probe runs on
+CPU 0 and the node on CPU 1 (as a car would pin its control node; `--no-pin` to compare).
+
+    python benchmarks/ros_latency.py [--no-pin]
 """
 
 from __future__ import annotations
@@ -17,98 +27,215 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # never leave loopback
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
-import amrl_msgs.msg
 import numpy as np
-import rclpy
-from nav_msgs.msg import Odometry
-from rclpy.experimental.events_executor import EventsExecutor
-from rclpy.qos import qos_profile_sensor_data
+
+RATES = ((40.0, 1200), (1000.0, 6000))  # odometry rate [Hz], messages measured (whole goal periods)
+GOAL_PERIOD = 2.0  # s between goals
+CPUS = sorted(os.sched_getaffinity(0))
+PIN = len(CPUS) >= 2 and "--no-pin" not in sys.argv
 
 
-def measure(executor: Any, pub: Any, received: dict[int, float], rate: float, count: int) -> tuple[list[float], int]:
-    """Publish `count` odometry messages at `rate` [Hz]; latencies [s] of the answers, and losses."""
-    sent: dict[int, float] = {}
-    period = 1.0 / rate
-    start = time.perf_counter()
-    for i in range(count):
-        target = start + i * period
-        while (now := time.perf_counter()) < target:
-            executor.spin_once(timeout_sec=min(target - now, 0.0005))
-        msg = Odometry()
-        stamp_ns = time.time_ns()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        msg.pose.pose.orientation.w = 1.0
-        sent[round(stamp_ns / 10_000)] = time.perf_counter()
-        pub.publish(msg)
-    settle = time.perf_counter() + 1.0
-    while time.perf_counter() < settle:
-        executor.spin_once(timeout_sec=0.01)
-    # A stamp goes through float seconds in the node (~0.2 us error): allow the neighbour bin.
-    answered = {k: next((received[j] for j in (k, k - 1, k + 1) if j in received), None) for k in sent}
-    latencies = [r - sent[k] for k, r in answered.items() if r is not None]
-    return latencies, len(sent) - len(latencies)
+def echo_node() -> None:
+    """The floor: raw odometry in, a zero command with the same stamp out."""
+    import amrl_msgs.msg
+    import f110nav_msgs.msg
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.experimental.events_executor import EventsExecutor
+    from rclpy.qos import qos_profile_sensor_data
 
+    from f110nav.ros.cdr import Stamp, encode_amrl_drive
 
-def main() -> None:
-    nav = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "f110nav.cli",
-            "ros",
-            "nav",
-            "--ros-args",
-            "-p",
-            "trigger:=odometry",
-            "-p",
-            "executor:=events",
-            "-p",
-            "odom_timeout:=10.0",
-        ],
-        env=os.environ.copy(),
-    )
     rclpy.init()
-    node = rclpy.create_node("latency_probe")
-    received: dict[int, float] = {}
+    node = rclpy.create_node("latency_echo")
+    pub = node.create_publisher(amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", 10)
 
-    def on_drive(msg: Any) -> None:
-        # With trigger=odometry the command's header carries the stamp of the odometry it answers.
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        received.setdefault(round(stamp / 10_000), time.perf_counter())  # 10 us bins: float stamps
+    def on_odom(data: bytes) -> None:
+        sec, nanosec = int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little")
+        pub.publish(encode_amrl_drive(Stamp(sec, nanosec), "base_link", 0.0, 0.0))
 
-    pub = node.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
-    node.create_subscription(amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", on_drive, 1000)
+    node.create_subscription(Odometry, "/odom", on_odom, qos_profile_sensor_data, raw=True)
+    node.create_subscription(f110nav_msgs.msg.DriveGoal, "/nav/goal", lambda _: None, 10)  # same graph as nav
     executor = EventsExecutor()
     executor.add_node(node)
-    try:
-        deadline = time.perf_counter() + 20
-        while (pub.get_subscription_count() < 1 or node.count_publishers("/ackermann_curvature_drive") < 1) and (
-            time.perf_counter() < deadline
-        ):
-            executor.spin_once(timeout_sec=0.05)
-        measure(executor, pub, received, 40.0, 40)  # warm-up: both directions matched
-        rows = []
-        for rate, count in ((40.0, 400), (1000.0, 5000)):
-            received.clear()
-            latencies, lost = measure(executor, pub, received, rate, count)
-            ms = np.array(latencies) * 1000
-            rows.append((rate, count, np.percentile(ms, 50), np.percentile(ms, 99), ms.max(), lost))
-        print("| odometry rate | messages | p50 [ms] | p99 [ms] | max [ms] | lost |")
-        print("|---|---|---|---|---|---|")
-        for rate, count, p50, p99, mx, lost in rows:
-            print(f"| {rate:g} Hz | {count} | {p50:.3f} | {p99:.3f} | {mx:.3f} | {lost} |")
-    finally:
-        nav.send_signal(signal.SIGINT)
-        nav.wait(timeout=10)
-        executor.shutdown()
-        node.destroy_node()
+    stop = {"requested": False}
+    signal.signal(signal.SIGINT, lambda *_: stop.update(requested=True))
+    while not stop["requested"]:
+        executor.spin_once(timeout_sec=0.05)
+
+
+@dataclass
+class Run:
+    """What one measurement collected: keys are odometry stamps [ns]."""
+
+    sent: dict[int, int] = field(default_factory=dict)  # -> odometry publication time [ns]
+    answered: dict[int, tuple[int, int]] = field(default_factory=dict)  # -> (command sent, received) [ns]
+    stop_errors: list[float] = field(default_factory=list)  # |travel - goal| when each goal period ends [m]
+
+
+class Car:
+    """The probe: a simulated car on DDS, and the bookkeeping of what the node answered."""
+
+    def __init__(self) -> None:
+        import amrl_msgs.msg
+        import f110nav_msgs.msg
+        import rclpy
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import qos_profile_sensor_data
+
+        rclpy.init()
+        self.node = rclpy.create_node("latency_car")
+        self.odom_pub = self.node.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
+        self.goal_pub = self.node.create_publisher(f110nav_msgs.msg.DriveGoal, "/nav/goal", 10)
+        self.goal_type = f110nav_msgs.msg.DriveGoal
+        self.node.create_subscription(
+            amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", self._on_drive, 1000, raw=True
+        )
+        self.executor = SingleThreadedExecutor()  # the EventsExecutor does not pass MessageInfo here
+        self.executor.add_node(self.node)
+        self.run = Run()
+        self.reset()
+
+    def reset(self) -> None:
+        """A new car at rest, goals from now on (one per node under test)."""
+        from f110nav.sim.car import CarSimulator
+        from f110nav.sim.presets import load_car
+
+        self.sim = CarSimulator(load_car("ut-automata"), seed=1)
+        self.sim_base, self.begin, self.driving = 0.0, time.perf_counter(), False  # the car's clock runs while driving
+        self.goal_sign, self.goal_total, self.next_goal = 1.0, 0.0, 0.0
+
+    def _on_drive(self, data: bytes, info: Any) -> None:
+        from f110nav.core.navigation import DriveCommand
+        from f110nav.ros.cdr import decode_amrl_drive
+
+        (sec, nanosec), velocity, curvature = decode_amrl_drive(data)
+        stamp = sec * 1_000_000_000 + nanosec
+        if stamp in self.run.sent and stamp not in self.run.answered:
+            self.run.answered[stamp] = (info["source_timestamp"], info["received_timestamp"])
+        if self.driving:
+            self.sim.send(DriveCommand(velocity, curvature), self.sim_now())
+
+    def sim_now(self) -> float:
+        """The car's clock [s]: it stands still between measurements."""
+        return self.sim_base + (time.perf_counter() - self.begin)
+
+    def wait_matched(self, timeout: float = 30.0) -> None:
+        deadline = time.perf_counter() + timeout
+        while time.perf_counter() < deadline:
+            if (
+                self.odom_pub.get_subscription_count() >= 1
+                and self.goal_pub.get_subscription_count() >= 1
+                and self.node.count_publishers("/ackermann_curvature_drive") >= 1
+            ):
+                return
+            self.executor.spin_once(timeout_sec=0.05)
+        raise SystemExit("the node under test did not match within 30 s")
+
+    def drive(self, rate: float, count: int) -> Run:
+        """Publish `count` odometry messages of the simulated car at `rate` [Hz], goals every 2 s."""
+        from f110nav.ros.cdr import Stamp, encode_odometry
+        from f110nav.sim.car import OdometryMsg
+
+        self.run = Run()
+        self.driving, self.begin, period = True, time.perf_counter(), 1.0 / rate
+        for i in range(count):
+            target = self.begin + i * period
+            while (now := time.perf_counter()) < target:
+                self.executor.spin_once(timeout_sec=min(target - now, 0.0005))
+            t = self.sim_now()
+            if t >= self.next_goal:
+                if self.next_goal > 0.0:
+                    self.run.stop_errors.append(abs(self.sim.travel - self.goal_total))
+                self.goal_total += self.goal_sign
+                self.goal_pub.publish(self.goal_type(distance=self.goal_sign, curvature=0.0))
+                self.goal_sign, self.next_goal = -self.goal_sign, self.next_goal + GOAL_PERIOD
+            self.sim.advance_to(t)
+            x, y, theta = self.sim.pose
+            speed = self.sim.speed
+            stamp_ns = time.time_ns()
+            odometry = OdometryMsg((x, y), theta, (speed, 0.0), 0.0, 0.0)
+            data = encode_odometry(Stamp(*divmod(stamp_ns, 1_000_000_000)), "odom", "base_footprint", odometry)
+            self.run.sent[stamp_ns] = stamp_ns
+            self.odom_pub.publish(data)
+        self.sim_base, self.driving = self.sim_base + count * period, False
+        settle = time.perf_counter() + 0.5
+        while time.perf_counter() < settle:  # late answers still count
+            self.executor.spin_once(timeout_sec=0.01)
+        return self.run
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
         rclpy.try_shutdown()
 
 
+def start(command: list[str]) -> subprocess.Popen[bytes]:
+    pin = (lambda: os.sched_setaffinity(0, {CPUS[1]})) if PIN else None
+    return subprocess.Popen(command, env=os.environ.copy(), preexec_fn=pin)
+
+
+NODES = {
+    "echo": [sys.executable, __file__, "--echo-node"],
+    "f110nav ros nav": [
+        *(sys.executable, "-m", "f110nav.cli", "ros", "nav", "--ros-args"),
+        *("-p", "trigger:=odometry", "-p", "executor:=events", "-p", "sensor_latency:=0.0"),
+    ],
+}
+
+
+def measure(car: Car, name: str) -> list[tuple[Any, ...]]:
+    process = start(NODES[name])
+    rows = []
+    try:
+        car.wait_matched()
+        car.reset()
+        car.drive(40.0, 80)  # warm-up: both directions matched, node imported and running
+        for rate, count in RATES:
+            run = car.drive(rate, count)
+            pairs = [(run.answered[k][0] - s, run.answered[k][1] - s) for k, s in run.sent.items() if k in run.answered]
+            ms = np.array(pairs, dtype=float).reshape(-1, 2) / 1e6
+            sent, received = ms[:, 0], ms[:, 1]
+            stop = max(run.stop_errors) * 1000 if run.stop_errors and name != "echo" else float("nan")
+            rows.append(
+                (name, rate, count, *np.percentile(sent, [50, 99]), *np.percentile(received, [50, 99]), received.max(),
+                 count - len(pairs), stop)
+            )  # fmt: skip
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=10)
+    return rows
+
+
+def main() -> None:
+    if PIN:
+        os.sched_setaffinity(0, {CPUS[0]})
+    car = Car()
+    try:
+        rows = [row for name in NODES for row in measure(car, name)]
+    finally:
+        car.close()
+    floor = {rate: p50 for name, rate, _, _, _, p50, *_ in rows if name == "echo"}
+    print(f"CPU pinning: {'probe on one CPU, node on another' if PIN else 'none'}")
+    print("| node | odometry rate | messages | sent p50 [ms] | sent p99 [ms] | received p50 [ms] | received p99 [ms] "
+          "| received max [ms] | received p50 / echo | lost | max stop error [mm] |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, rate, count, s50, s99, r50, r99, rmax, lost, stop in rows:
+        print(f"| {name} | {rate:g} Hz | {count} | {s50:.3f} | {s99:.3f} | {r50:.3f} | {r99:.3f} | {rmax:.3f} "
+              f"| {r50 / floor[rate]:.2f} | {lost} | {'-' if stop != stop else f'{stop:.2f}'} |")  # fmt: skip
+
+
 if __name__ == "__main__":
-    main()
+    if "--echo-node" in sys.argv:
+        echo_node()
+    else:
+        main()

@@ -19,6 +19,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from f110nav.ros.cdr import (
     CdrError,
     Stamp,
+    decode_amrl_drive,
     decode_odometry,
     encode_ackermann_drive,
     encode_amrl_drive,
@@ -68,6 +69,7 @@ def test_rclpy_reads_the_commands_we_write(stamp, frame, speed, curvature):
     amrl = deserialize_message(encode_amrl_drive(stamp, frame, speed, curvature), amrl_type)
     assert (amrl.header.stamp.sec, amrl.header.stamp.nanosec, amrl.header.frame_id) == (*stamp, frame)
     assert (amrl.velocity, amrl.curvature) == (speed, curvature)
+    assert decode_amrl_drive(serialize_message(amrl)) == (stamp, speed, curvature)
     stamped = deserialize_message(
         encode_ackermann_drive(stamp, frame, speed, curvature), ackermann_msgs.msg.AckermannDriveStamped
     )
@@ -91,6 +93,9 @@ def test_bytes_that_are_not_little_endian_odometry_are_refused_with_a_reason():
         decode_odometry(data[:12] + b"\xff\xff\x00\x00" + data[16:])
     with pytest.raises(CdrError, match="not little-endian"):
         decode_odometry(b"")
+    drive = encode_amrl_drive(Stamp(1, 2), "base_link", 1.0, 0.5)
+    with pytest.raises(CdrError, match="drive: truncated"):
+        decode_amrl_drive(drive[:-2])
 
 
 def test_stamps_round_to_the_nearest_nanosecond():

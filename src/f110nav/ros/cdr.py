@@ -21,6 +21,9 @@ from f110nav.sim.car import OdometryMsg
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian, no options
 _ODOMETRY_DOUBLES = 3 + 4 + 36 + 3 + 3 + 36  # pose, pose covariance, twist, twist covariance
+_POSE = struct.Struct("<7d")  # position, orientation
+_TWIST = struct.Struct("<6d")  # linear, angular
+_TWIST_OFFSET = 8 * (3 + 4 + 36)
 
 
 class CdrError(ValueError):
@@ -53,11 +56,13 @@ def decode_odometry(data: bytes) -> tuple[Stamp, OdometryMsg]:
         sec, nanosec = struct.unpack_from("<iI", body, 0)
         end = _skip_string(body, 8)  # header.frame_id
         end = _skip_string(body, _align(end, 4))  # child_frame_id
-        values = struct.unpack_from(f"<{_ODOMETRY_DOUBLES}d", body, _align(end, 8))
+        start = _align(end, 8)
+        if len(body) < start + 8 * _ODOMETRY_DOUBLES:
+            raise CdrError(f"odometry: truncated ({len(data)} bytes)")
+        x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(body, start)
+        vx, vy, _vz, _wx, _wy, wz = _TWIST.unpack_from(body, start + _TWIST_OFFSET)
     except struct.error as error:
         raise CdrError(f"odometry: truncated ({len(data)} bytes): {error}") from None
-    x, y, _z, qx, qy, qz, qw = values[:7]
-    vx, vy, _vz, _wx, _wy, wz = values[43:49]
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     stamp = Stamp(sec, nanosec)
     return stamp, OdometryMsg((x, y), yaw, (vx, vy), wz, stamp.seconds)
@@ -82,6 +87,19 @@ def encode_amrl_drive(stamp: Stamp, frame_id: str, velocity: float, curvature: f
     return _ENCAPSULATION + head + bytes(_align(len(head), 4) - len(head)) + struct.pack("<ff", velocity, curvature)
 
 
+def decode_amrl_drive(data: bytes) -> tuple[Stamp, float, float]:
+    """`amrl_msgs/AckermannCurvatureDriveMsg` bytes -> (stamp, velocity [m/s], curvature [1/m])."""
+    if data[:2] != _ENCAPSULATION[:2]:
+        raise CdrError(f"drive: encapsulation 0x{data[:2].hex()} is not little-endian CDR (0x0001)")
+    body = memoryview(data)[4:]
+    try:
+        sec, nanosec = struct.unpack_from("<iI", body, 0)
+        velocity, curvature = struct.unpack_from("<ff", body, _align(_skip_string(body, 8), 4))
+    except struct.error as error:
+        raise CdrError(f"drive: truncated ({len(data)} bytes): {error}") from None
+    return Stamp(sec, nanosec), velocity, curvature
+
+
 def encode_ackermann_drive(stamp: Stamp, frame_id: str, speed: float, steering_angle: float) -> bytes:
     """`ackermann_msgs/AckermannDriveStamped` bytes (steering rate, acceleration and jerk 0)."""
     head = _header(stamp, frame_id)
@@ -103,7 +121,7 @@ def _skip_string(body: memoryview, offset: int) -> int:
     length = int(struct.unpack_from("<I", body, offset)[0])
     end = offset + 4 + length
     if end > len(body):
-        raise CdrError(f"odometry: a string of {length} bytes runs past the end of the message")
+        raise CdrError(f"a string of {length} bytes runs past the end of the message")
     return end
 
 

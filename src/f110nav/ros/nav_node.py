@@ -8,6 +8,7 @@ clock and the odometry header stamps, so `use_sim_time` works.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -222,7 +223,7 @@ def _make_node(
                 except Exception as error:
                     self.get_logger().warning(f"odometry message dropped: {error}", throttle_duration_sec=1.0)
                     return
-            self.nav.update_odometry(**odom.kwargs())
+            self.nav.update_odometry(odom.loc, odom.angle, odom.vel, odom.ang_vel, odom.stamp)
             if self._pending_goal and self._goal is not None:
                 self.nav.set_goal(*self._goal)
                 self._pending_goal = False
@@ -248,7 +249,11 @@ def _make_node(
             self._control(answering=None)
 
         def _now(self) -> float:
-            return float(self.get_clock().now().nanoseconds) * 1e-9
+            """Node time [s]: the system clock (what ROS time is) unless /clock drives it."""
+            clock = self.get_clock()
+            if clock.ros_time_is_active:
+                return float(clock.now().nanoseconds) * 1e-9
+            return time.time()
 
         def _control(self, answering: Stamp | None) -> None:
             """One control step; `answering`: the odometry stamp it answers (trigger=odometry).
