@@ -9,7 +9,8 @@ header carrying the odometry's stamp):
 
 - `echo`: the least a Python node can do — odometry bytes in, a command with the same stamp out
   (rclpy + DDS, the floor);
-- `f110nav ros nav` (EventsExecutor).
+- `f110nav ros nav` with the EventsExecutor, and with the SingleThreadedExecutor (its default
+  for the timer trigger).
 
 Latency is read from DDS timestamps on one clock, so this probe's own Python receive path is not
 counted: "sent" = the node's writer stamped the command, "received" = it reached this process's
@@ -184,12 +185,14 @@ def start(command: list[str]) -> subprocess.Popen[bytes]:
     return subprocess.Popen(command, env=os.environ.copy(), preexec_fn=pin)
 
 
+NAV = [
+    *(sys.executable, "-m", "f110nav.cli", "ros", "nav", "--ros-args"),
+    *("-p", "trigger:=odometry", "-p", "sensor_latency:=0.0"),
+]
 NODES = {
     "echo": [sys.executable, __file__, "--echo-node"],
-    "f110nav ros nav": [
-        *(sys.executable, "-m", "f110nav.cli", "ros", "nav", "--ros-args"),
-        *("-p", "trigger:=odometry", "-p", "executor:=events", "-p", "sensor_latency:=0.0"),
-    ],
+    "f110nav ros nav": [*NAV, "-p", "executor:=events"],
+    "f110nav ros nav, SingleThreadedExecutor": [*NAV, "-p", "executor:=single"],
 }
 
 

@@ -170,6 +170,49 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
         stop(sim)
 
 
+def test_odometry_triggered_node_answers_each_message_and_still_stops_safely(observer: Observer) -> None:
+    """trigger:=odometry with the EventsExecutor (the low-latency setup of benchmarks/ros_latency.py):
+    every command carries the stamp of the odometry it answers, the drive is as exact, and the
+    watchdog timer still commands 0 once odometry stops."""
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    odometry: set[tuple[int, int]] = set()
+    answers: list[tuple[tuple[int, int], float]] = []
+    deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)  # this busy observer must not drop
+    observer.node.create_subscription(
+        Odometry, "/odom", lambda m: odometry.add((m.header.stamp.sec, m.header.stamp.nanosec)), deep
+    )
+    observer.node.create_subscription(
+        amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive",
+        lambda m: answers.append(((m.header.stamp.sec, m.header.stamp.nanosec), m.velocity)), 500,
+    )  # fmt: skip
+    sim = start("sim")
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
+    nav = start("nav", "--rate", "40", "--ros-args", "-p", "trigger:=odometry", "-p", "executor:=events")
+    try:
+        assert observer.send_goal(1.5)  # once matched both ways: from here on nothing is missed
+        answers.clear()
+        assert observer.spin_until(lambda: observer.status.done, timeout=30)
+        observer.spin_until(lambda: False, timeout=0.3)
+        assert abs(1.5 - observer.travel(0.0)) <= 2e-3
+        # Zero commands may come from the watchdog before odometry reaches the node; every
+        # command that moves the car answers one odometry message.
+        moving = [stamp for stamp, velocity in answers if velocity != 0.0]
+        unanswered = [stamp for stamp in moving if stamp not in odometry]
+        assert len(moving) > 40 and not unanswered, f"{len(unanswered)} of {len(moving)} answer no odometry"
+        assert observer.send_goal(2.0)
+        assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
+        killed = time.time()
+        stop(sim, signal.SIGKILL)
+        assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
+        first_zero = next(t for t, v, _ in observer.drive if t >= killed and v == 0.0)
+        assert first_zero - killed <= 0.3
+    finally:
+        stop(nav)
+        stop(sim)
+
+
 def test_bad_parameters_and_malformed_goals_are_rejected_while_driving(observer: Observer) -> None:
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters

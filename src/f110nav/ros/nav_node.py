@@ -184,8 +184,7 @@ def _make_node(
             self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
             self.add_on_set_parameters_callback(self._on_parameters)
             self.timer = self.create_timer(1.0 / s.control_rate, self._on_timer)
-            if s.trigger == "odometry":
-                self.timer.cancel()  # commands answer odometry messages instead
+            self._odometry_arrived = -math.inf  # node time [s] of the newest odometry message
             self._pending_goal = goal is not None
             self._maneuver_start: float | None = None
 
@@ -223,6 +222,7 @@ def _make_node(
                 except Exception as error:
                     self.get_logger().warning(f"odometry message dropped: {error}", throttle_duration_sec=1.0)
                     return
+            self._odometry_arrived = self._now()
             self.nav.update_odometry(odom.loc, odom.angle, odom.vel, odom.ang_vel, odom.stamp)
             if self._pending_goal and self._goal is not None:
                 self.nav.set_goal(*self._goal)
@@ -246,6 +246,13 @@ def _make_node(
             self._pending_goal = False
 
         def _on_timer(self) -> None:
+            """The control step (trigger=timer); with trigger=odometry the watchdog: once odometry
+            has stopped for longer than odom_timeout, Navigation commands the safe stop."""
+            if (
+                self.settings.trigger == "odometry"
+                and self._now() - self._odometry_arrived <= self.settings.odom_timeout
+            ):
+                return
             self._control(answering=None)
 
         def _now(self) -> float:
