@@ -35,7 +35,18 @@ angles = st.floats(-3.1, 3.1)
 
 
 @given(stamps, frames, frames, values, values, angles, values, values, values, st.lists(values, min_size=2, max_size=2))
-def test_decoding_reads_what_rclpy_wrote(stamp, frame, child, x, y, yaw, vx, vy, wz, covariance):
+def test_decoding_reads_what_rclpy_wrote(
+    stamp: Stamp,
+    frame: str,
+    child: str,
+    x: float,
+    y: float,
+    yaw: float,
+    vx: float,
+    vy: float,
+    wz: float,
+    covariance: list[float],
+) -> None:
     msg = Odometry()
     msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
     msg.header.frame_id, msg.child_frame_id = frame, child
@@ -52,7 +63,9 @@ def test_decoding_reads_what_rclpy_wrote(stamp, frame, child, x, y, yaw, vx, vy,
 
 
 @given(stamps, frames, frames, values, values, angles, values, values, values)
-def test_rclpy_reads_the_odometry_we_write(stamp, frame, child, x, y, yaw, vx, vy, wz):
+def test_rclpy_reads_the_odometry_we_write(
+    stamp: Stamp, frame: str, child: str, x: float, y: float, yaw: float, vx: float, vy: float, wz: float
+) -> None:
     data = encode_odometry(stamp, frame, child, OdometryMsg((x, y), yaw, (vx, vy), wz, 0.0))
     msg = deserialize_message(data, Odometry)
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp
@@ -64,7 +77,7 @@ def test_rclpy_reads_the_odometry_we_write(stamp, frame, child, x, y, yaw, vx, v
 
 
 @given(stamps, frames, f32, f32)
-def test_rclpy_reads_the_commands_we_write(stamp, frame, speed, curvature):
+def test_rclpy_reads_the_commands_we_write(stamp: Stamp, frame: str, speed: float, curvature: float) -> None:
     amrl_type = amrl_msgs.msg.AckermannCurvatureDriveMsg
     amrl = deserialize_message(encode_amrl_drive(stamp, frame, speed, curvature), amrl_type)
     assert (amrl.header.stamp.sec, amrl.header.stamp.nanosec, amrl.header.frame_id) == (*stamp, frame)
@@ -83,7 +96,7 @@ def test_rclpy_reads_the_commands_we_write(stamp, frame, speed, curvature):
     assert len(encode_amrl_drive(stamp, frame, speed, curvature)) == len(serialize_message(typed))
 
 
-def test_bytes_that_are_not_little_endian_odometry_are_refused_with_a_reason():
+def test_bytes_that_are_not_little_endian_odometry_are_refused_with_a_reason() -> None:
     data = serialize_message(Odometry())
     with pytest.raises(CdrError, match="encapsulation 0x0000 is not little-endian CDR"):
         decode_odometry(b"\x00\x00" + data[2:])
@@ -98,7 +111,7 @@ def test_bytes_that_are_not_little_endian_odometry_are_refused_with_a_reason():
         decode_amrl_drive(drive[:-2])
 
 
-def test_stamps_round_to_the_nearest_nanosecond():
+def test_stamps_round_to_the_nearest_nanosecond() -> None:
     assert Stamp.of_seconds(12.0000000016) == Stamp(12, 2)
     assert Stamp.of_seconds(-0.5) == Stamp(-1, 500_000_000)
     assert Stamp(3, 250_000_000).seconds == 3.25

@@ -99,7 +99,7 @@ class Observer:
         self.spin_until(lambda: False, timeout=0.5)  # let matching settle both ways
         while time.monotonic() < deadline:
             self.goal_pub.publish(goal)
-            if self.spin_until(lambda: self.status is not None and self.status.goal == distance, timeout=3.0):
+            if self.spin_until(lambda: self.status is not None and self.status.goal == distance, timeout=1.0):
                 return True
         return False
 
@@ -147,8 +147,8 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
     assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
     nav = start("nav", "--goal", "3.0", "--rate", "40")
     try:
-        assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 0.5, timeout=20)
-        assert observer.send_goal(0.5)
+        assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 0.3, timeout=20)
+        assert observer.send_goal(0.3)
         assert observer.spin_until(lambda: observer.status.done, timeout=20)
         assert observer.pose is not None and observer.pose[0] < 2.0  # the 3 m goal was replaced
         # Odometry source dies while driving: the command must be 0 within 0.3 s.

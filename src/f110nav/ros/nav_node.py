@@ -160,6 +160,7 @@ def _make_node(
     import f110nav_msgs.msg
     import nav_msgs.msg
     from rcl_interfaces.msg import SetParametersResult
+    from rclpy.clock import ROSClock
     from rclpy.node import Node
     from rclpy.qos import qos_profile_sensor_data
     from rclpy.serialization import deserialize_message
@@ -258,7 +259,7 @@ def _make_node(
         def _now(self) -> float:
             """Node time [s]: the system clock (what ROS time is) unless /clock drives it."""
             clock = self.get_clock()
-            if clock.ros_time_is_active:
+            if isinstance(clock, ROSClock) and clock.ros_time_is_active:
                 return float(clock.now().nanoseconds) * 1e-9
             return time.time()
 
