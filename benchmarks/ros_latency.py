@@ -49,8 +49,8 @@ def echo_node() -> None:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.experimental.events_executor import EventsExecutor
-    from rclpy.qos import qos_profile_sensor_data
 
+    from f110nav.ros import odometry_qos
     from f110nav.ros.cdr import Stamp, encode_amrl_drive
 
     rclpy.init()
@@ -61,7 +61,7 @@ def echo_node() -> None:
         sec, nanosec = int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little")
         pub.publish(encode_amrl_drive(Stamp(sec, nanosec), "base_link", 0.0, 0.0))
 
-    node.create_subscription(Odometry, "/odom", on_odom, qos_profile_sensor_data, raw=True)
+    node.create_subscription(Odometry, "/odom", on_odom, odometry_qos(), raw=True)  # as the nav node
     node.create_subscription(f110nav_msgs.msg.DriveGoal, "/nav/goal", lambda _: None, 10)  # same graph as nav
     executor = EventsExecutor()
     executor.add_node(node)

@@ -109,3 +109,12 @@ def test_malformed_and_invalid_toml(tmp_path: Path) -> None:
     out = run("drive", "1", "--car", str(invalid), "--no-plot")
     assert out.returncode == 2
     assert "latency.sensor" in out.stderr and "[0, 2]" in out.stderr
+
+
+def test_ros_nav_refuses_a_cpu_it_may_not_use() -> None:
+    out = run("ros", "nav", "--cpu", "9999")  # refused before any DDS starts
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        f"error: --cpu must be one of the CPUs this process may use "
+        f"({', '.join(map(str, sorted(os.sched_getaffinity(0))))}), got 9999"
+    ]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -493,6 +494,9 @@ def ros_nav(
     maneuver: Annotated[
         Path | None, typer.Option(help="Send this manoeuvre CSV (t, cmd_velocity) open loop (`f110nav excite`).")
     ] = None,
+    cpu: Annotated[
+        int | None, typer.Option(help="Pin the node and its DDS threads to this CPU (lower, steadier latency).")
+    ] = None,
 ) -> None:
     """The navigation node (extra arguments go to ROS, e.g. --ros-args -p wheelbase:=0.33)."""
     from f110nav.ros.nav_node import NavSettings, run_nav_node
@@ -513,6 +517,9 @@ def ros_nav(
         _config_error(error)
     if record is not None and record.suffix != ".mcap":
         fail(f"--record must end in .mcap, got {str(record)!r}")
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu is not None and cpu not in allowed:
+        fail(f"--cpu must be one of the CPUs this process may use ({', '.join(map(str, allowed))}), got {cpu}")
     plan = None
     if maneuver is not None:
         try:
@@ -527,6 +534,7 @@ def ros_nav(
         args=["f110nav", *ctx.args],
         record=None if record is None else str(record),
         maneuver=plan,
+        cpu=cpu,
     )
 
 

@@ -171,9 +171,9 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
 
 
 def test_odometry_triggered_node_answers_each_message_and_still_stops_safely(observer: Observer) -> None:
-    """trigger:=odometry with the EventsExecutor (the low-latency setup of benchmarks/ros_latency.py):
-    every command carries the stamp of the odometry it answers, the drive is as exact, and the
-    watchdog timer still commands 0 once odometry stops."""
+    """trigger:=odometry with the EventsExecutor, pinned to one CPU (the low-latency setup of
+    benchmarks/ros_latency.py): every command carries the stamp of the odometry it answers, the
+    drive is as exact, and the watchdog timer still commands 0 once odometry stops."""
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -189,9 +189,15 @@ def test_odometry_triggered_node_answers_each_message_and_still_stops_safely(obs
     )  # fmt: skip
     sim = start("sim")
     assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
-    nav = start("nav", "--rate", "40", "--ros-args", "-p", "trigger:=odometry", "-p", "executor:=events")
+    cpu = max(os.sched_getaffinity(0))
+    nav = start(
+        "nav", "--rate", "40", "--cpu", str(cpu), "--ros-args", "-p", "trigger:=odometry", "-p", "executor:=events"
+    )
     try:
         assert observer.send_goal(1.5)  # once matched both ways: from here on nothing is missed
+        threads = list(Path(f"/proc/{nav.pid}/task").iterdir())
+        assert len(threads) > 3  # rclpy and DDS threads, all on the one CPU
+        assert {os.sched_getaffinity(int(thread.name)) == {cpu} for thread in threads} == {True}
         answers.clear()
         assert observer.spin_until(lambda: observer.status.done, timeout=30)
         observer.spin_until(lambda: False, timeout=0.3)

@@ -15,6 +15,23 @@ def configure_environment() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
+ODOMETRY_QUEUE = 50  # messages: 50 ms at 1 kHz, 1.25 s at 40 Hz
+
+
+def odometry_qos() -> Any:
+    """Best effort like `qos_profile_sensor_data` (matches every odometry driver), but a queue of
+    ODOMETRY_QUEUE: a scheduling hiccup of a few milliseconds at 1 kHz loses no message (the
+    estimator uses them all; sensor data's queue of 5 dropped some)."""
+    from rclpy.qos import QoSProfile, qos_profile_sensor_data
+
+    return QoSProfile(
+        reliability=qos_profile_sensor_data.reliability,
+        durability=qos_profile_sensor_data.durability,
+        history=qos_profile_sensor_data.history,
+        depth=ODOMETRY_QUEUE,
+    )
+
+
 def spin_until_signalled(node: Any, *, period: float = 0.05, events: bool = False) -> None:
     """Spin `node` until SIGINT/SIGTERM, then return (so the caller can still publish).
 

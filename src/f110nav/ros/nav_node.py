@@ -8,8 +8,10 @@ clock and the odometry header stamps, so `use_sim_time` works.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,7 +20,7 @@ from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.navigation import DriveCommand, Navigation, validate_goal
 from f110nav.core.speed_loop import speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
-from f110nav.ros import configure_environment, spin_until_signalled
+from f110nav.ros import configure_environment, odometry_qos, spin_until_signalled
 from f110nav.ros.cdr import CdrError, Stamp, decode_odometry, encode_ackermann_drive, encode_amrl_drive
 from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, yaw_of
 from f110nav.sim.car import CarModel, OdometryMsg
@@ -119,14 +121,18 @@ def run_nav_node(
     args: list[str] | None = None,
     record: str | None = None,
     maneuver: tuple[Any, Any] | None = None,
+    cpu: int | None = None,
 ) -> None:
     """Run the node until SIGINT/SIGTERM; publish a zero command before exiting.
 
     `record`: also write an MCAP log of odometry, commands and status. `maneuver`: (times [s],
     speeds [m/s]) sent open loop from the first odometry on, instead of the controller (the
-    identification manoeuvre); 0 after its end.
+    identification manoeuvre); 0 after its end. `cpu`: pin the process to this CPU before DDS
+    starts, so its threads too share one cache (benchmarks/ros_latency.py: p99 about half).
     """
     configure_environment()
+    if cpu is not None:
+        _pin_process(cpu)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -162,7 +168,6 @@ def _make_node(
     from rcl_interfaces.msg import SetParametersResult
     from rclpy.clock import ROSClock
     from rclpy.node import Node
-    from rclpy.qos import qos_profile_sensor_data
     from rclpy.serialization import deserialize_message
 
     class NavNode(Node):  # type: ignore[misc]
@@ -179,9 +184,7 @@ def _make_node(
             self.amrl_pub = self.create_publisher(amrl_msgs.msg.AckermannCurvatureDriveMsg, s.amrl_topic, 10)
             self.ackermann_pub = self.create_publisher(ackermann_msgs.msg.AckermannDriveStamped, s.ackermann_topic, 10)
             self.status_pub = self.create_publisher(f110nav_msgs.msg.NavStatus, s.status_topic, 10)
-            self.create_subscription(
-                nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, qos_profile_sensor_data, raw=True
-            )
+            self.create_subscription(nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, odometry_qos(), raw=True)
             self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
             self.add_on_set_parameters_callback(self._on_parameters)
             self.timer = self.create_timer(1.0 / s.control_rate, self._on_timer)
@@ -311,6 +314,13 @@ def _make_node(
             self.publish(0.0, self.nav.status.curvature, Stamp.of_seconds(self._now()))
 
     return NavNode()
+
+
+def _pin_process(cpu: int) -> None:
+    """Every thread of this process (numpy's included) and all it starts later onto `cpu`."""
+    tasks = Path("/proc/self/task")
+    for task in tasks.iterdir() if tasks.is_dir() else [Path("0")]:
+        os.sched_setaffinity(int(task.name), {cpu})
 
 
 def _odometry_of_message(msg: Any) -> tuple[Stamp, OdometryMsg]:
