@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import logging
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ from f110nav.controllers import make_controller
 from f110nav.sim import load_car, run_drive
 from f110nav.sim.batch import outcome_of
 from f110nav.sweep.output import SUMMARY_COLUMNS, markdown, summary
+
+logging.getLogger("f110nav").setLevel(logging.ERROR)  # per-drive warnings (limit cycles) would flood the table
 
 CONTROLLERS = ("f110nav", "seed-1.1", "seed-1.2", "ruckig")
 MC_DISTANCES = (0.5, 2.0, 5.0)

@@ -50,6 +50,30 @@ def test_random_drives_stop_within_a_millimetre_in_near_minimum_time(
     nav = Navigation(limits=limits, latency=latency, control_rate=rate, speed_loop=car.controller_speed_loop())
     result = run_drive(nav, car, distance=distance, curvature=curvature, limits=limits, control_rate=rate, seed=seed)
     assert acceptance_failures(result) == []
+    assert "correct" not in result.control.phase  # the limit-cycle guard stays out of a known car's way
+
+
+@settings(max_examples=120, deadline=None)
+@given(scenarios(), st.floats(0.7, 1.3))
+def test_a_wrong_latency_estimate_still_ends_at_rest_on_the_goal(
+    scenario: tuple[MotionLimits, Latency, float, float, float, SpeedLoop, int], factor: float
+) -> None:
+    """Told sensor and actuation latency off by up to 30 %, the deadbeat law can limit-cycle at
+    the goal; the guard then stops and corrects open loop from rest, so every drive finishes.
+
+    On raw odometry: with the estimator, a model this far off can also fool its jump detector
+    (a false re-anchoring of ~2 cm; see the README roadmap)."""
+    limits, latency, distance, curvature, rate, loop, seed = scenario
+    car = load_car("ut-automata").with_changes(speed_loop=loop, latency=latency)
+    told = Latency(sensor=latency.sensor * factor, actuation=latency.actuation * factor)
+    nav = Navigation(
+        limits=limits, latency=told, control_rate=rate, speed_loop=car.controller_speed_loop(), estimator=None
+    )
+    result = run_drive(nav, car, distance=distance, curvature=curvature, limits=limits, control_rate=rate, seed=seed)
+    assert result.completed, result.summary()
+    # Corrections end anywhere in the tolerance band as the (noisy) odometry sees it.
+    assert abs(result.final_error_m) <= 2 * nav.tolerance
+    assert result.excess_time_s <= result.dead_time_s + 8.0  # slow loops come to rest slowly, once per correction
 
 
 def test_the_seed_baseline_misses_the_same_targets() -> None:

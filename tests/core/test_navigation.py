@@ -221,3 +221,22 @@ def test_first_order_loop_model_is_used_for_the_command() -> None:
     assert max(result.control.velocity) > LIMITS.max_speed
     assert result.max_speed_mps <= LIMITS.max_speed + 1e-9
     assert not result.violations
+
+
+@pytest.mark.parametrize(
+    "speed_loop", [None, FirstOrder(tau_up=0.15, tau_down=0.1, saturation=6.0), FirstOrder(0.06, 0.25, 3.0)]
+)
+@pytest.mark.parametrize(("distance", "start_speed"), [(0.002, 0.0), (-0.0013, 0.0), (1.5, 0.0), (0.01, -0.004)])
+def test_open_loop_corrections_land_on_the_model_exactly(speed_loop: Any, distance: float, start_speed: float) -> None:
+    """The limit-cycle guard's move, played through the speed-loop model, ends at rest on its
+    distance: a car whose loop is modelled right lands there whatever its dead time."""
+    nav = Navigation(MotionLimits(2.0, 3.0, 3.0), control_rate=20.0, speed_loop=speed_loop, estimator=None)
+    commands = nav._open_loop_move(distance, start_speed)
+    assert commands and commands[-1] == 0.0
+    speed, moved = start_speed, 0.0
+    for command in commands:
+        speed, step = nav.speed_loop.propagate(speed, command, nav.period)
+        moved += step
+        assert abs(speed) <= 2.0 + 1e-9
+    rolls_on = nav.speed_loop.propagate(speed, 0.0, 100.0)[1]
+    assert moved + rolls_on == pytest.approx(distance, abs=1e-5)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -27,6 +28,13 @@ log = logging.getLogger("f110nav.navigation")
 MAX_GOAL_DISTANCE_M = 10_000.0
 #: Long enough for any speed loop to settle [s] (time constants are at most 10 s).
 _FOREVER_S = 100.0
+#: Sign changes of the command within one goal that mean a limit cycle: a time-optimal drive,
+#: even one that overshoots and comes back, reverses once or twice (noisy odometry adds one).
+LIMIT_CYCLE_REVERSALS = 4
+#: Share of the dead time the latency model may be off by, under the limit-cycle guard.
+LATENCY_DOUBT = 0.3
+#: Longest open-loop correction [s of commands].
+_LONGEST_MOVE_S = 60.0
 _DEFAULT_ESTIMATOR = EstimatorConfig()
 
 
@@ -40,6 +48,7 @@ class Phase(StrEnum):
     CRUISE = "cruise"
     BRAKE = "brake"
     SETTLE = "settle"  # at rest at the goal, waiting for odometry to confirm
+    CORRECT = "correct"  # after a limit cycle: an open-loop move from rest onto the goal
     DONE = "done"
 
 
@@ -146,6 +155,10 @@ class Navigation:
         self._rejected = 0
         self._jumps = 0
         self._note = ""  # last notable event (outlier, jump), reported in the status
+        self._reversals = 0  # sign changes of the command since the goal was set
+        self._last_sign = 0
+        self._cycle_guard = False  # a limit cycle was seen: correct without feedback from rest
+        self._playback: deque[float] = deque()  # commands of the open-loop move under way
         self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
 
     # -- inputs ---------------------------------------------------------------------------
@@ -161,6 +174,8 @@ class Navigation:
         self._curvature = kappa
         self._done = False
         self._goal = goal
+        self._reversals, self._last_sign, self._cycle_guard = 0, 0, False
+        self._playback.clear()
         odom = self._odom
         if odom is None:
             self._tracker = None
@@ -263,21 +278,30 @@ class Navigation:
         measured_error = goal - measured
         if self._done and abs(measured_error) > self.rearm_distance:
             self._done = False
+        at_rest = abs(measured_speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
+        if self._cycle_guard:
+            # Rest must hold whatever the latency model: commands zero for LATENCY_DOUBT of the
+            # dead time longer; and judge where a slow loop will roll to, not where it is.
+            at_rest = at_rest and self._history.all_zero_since(measured_at - LATENCY_DOUBT * self.latency.total)
+            measured_error -= self.speed_loop.propagate(measured_speed, 0.0, _FOREVER_S)[1]
+        sure = uncertainty <= 0.5 * self.tolerance
         if not self._done:
-            at_rest = abs(measured_speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
-            sure = uncertainty <= 0.5 * self.tolerance
             self._done = at_rest and sure and abs(measured_error) <= self.tolerance
         if self._done:
+            self._playback.clear()
             return self._hold(now, Phase.DONE, "at rest at the goal", position, speed)
+        if self._cycle_guard:
+            return self._correct_from_rest(now, goal - position, at_rest and sure, position, speed)
         stopped = abs(speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
         if abs(to_go) <= self.tolerance and (stopped or self._quiet(speed)):
             return self._hold(now, Phase.SETTLE, "stopped at the goal, waiting for odometry", position, speed)
-        if stopped and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
+        if stopped and not sure and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
             return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
         target = self._plan.target_speed(to_go, speed, snap=0.1 * self.tolerance)
         velocity = self.speed_loop.command_for(speed, target, self.period)
         if not math.isfinite(velocity):  # defensive: never let a non-finite value reach the car
             return self._hold(now, Phase.STALE, "internal error: non-finite command", position, speed)
+        self._watch_for_limit_cycle(velocity)
         phase = _phase(speed, target)
         return self._send(now, velocity, phase, self._note, position, speed, target)
 
@@ -287,6 +311,55 @@ class Navigation:
         self._history.replace_last(require_number("velocity", velocity, unit="m/s"))
 
     # -- internals ------------------------------------------------------------------------
+    def _watch_for_limit_cycle(self, velocity: float) -> None:
+        """Latch the guard once the command has reversed LIMIT_CYCLE_REVERSALS times.
+
+        Why: with a wrong latency (or speed-loop) model the deadbeat feedback overcorrects near
+        the goal and never settles. A move played open loop from rest covers its distance
+        whatever the dead time is (it is only shifted), so from then on the controller lets the
+        car come to rest, measures, and corrects without feedback.
+        """
+        sign = (velocity > 0.0) - (velocity < 0.0)
+        if sign and self._last_sign and sign != self._last_sign:
+            self._reversals += 1
+            if self._reversals >= LIMIT_CYCLE_REVERSALS and not self._cycle_guard:
+                self._cycle_guard = True
+                self._note = "limit cycle near the goal: correcting open loop from rest"
+                log.warning("%s (the latency or speed-loop model is off)", self._note)
+        if sign:
+            self._last_sign = sign
+
+    def _correct_from_rest(
+        self, now: float, to_go: float, settled: bool, position: float, speed: float
+    ) -> DriveCommand:
+        """Under the limit-cycle guard: play the move under way, else wait for rest and plan one
+        from the predicted state (position [m], speed [m/s]) when its first command takes effect."""
+        if not self._playback:
+            if not settled:
+                return self._hold(now, Phase.SETTLE, "limit cycle: coming to rest before a correction", position, speed)
+            self._playback.extend(self._open_loop_move(to_go, speed))
+            if not self._playback:
+                return self._hold(now, Phase.SETTLE, "at rest, correction below resolution", position, speed)
+        velocity = self._playback.popleft()
+        return self._send(now, velocity, Phase.CORRECT, "open-loop correction from rest", position, speed, 0.0)
+
+    def _open_loop_move(self, distance: float, speed: float) -> list[float]:
+        """Commands that take the speed-loop model from `speed` [m/s] over `distance` [m] to rest,
+        in minimum time within the limits: the control law run on the model instead of odometry."""
+        moved, commands = 0.0, []
+        for _ in range(int(_LONGEST_MOVE_S * self.control_rate)):
+            target = self._plan.target_speed(distance - moved, speed, snap=0.1 * self.tolerance)
+            command = self.speed_loop.command_for(speed, target, self.period)
+            if command == 0.0 and speed == 0.0 and target == 0.0:
+                break
+            commands.append(command)
+            speed, step = self.speed_loop.propagate(speed, command, self.period)
+            moved += step
+            if target == 0.0 and self._quiet(speed):
+                commands.append(0.0)
+                break
+        return commands
+
     def _measurement(self) -> tuple[float, float, float, float]:
         """(time [s], position [m], speed [m/s], position std [m]) of the newest state known.
 
