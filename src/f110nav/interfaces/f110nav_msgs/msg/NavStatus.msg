@@ -1,6 +1,6 @@
 # What the f110nav navigation node is doing (published once per control period).
 std_msgs/Header header
-string phase                 # idle, no_odometry, stale, accelerate, cruise, brake, settle, done
+string phase                 # idle, no_odometry, stale, accelerate, cruise, brake, settle, correct, done
 string reason
 float64 goal                 # m along the arc
 float64 curvature            # 1/m
