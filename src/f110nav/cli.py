@@ -517,9 +517,12 @@ def ros_nav(
         _config_error(error)
     if record is not None and record.suffix != ".mcap":
         fail(f"--record must end in .mcap, got {str(record)!r}")
-    allowed = sorted(os.sched_getaffinity(0))
-    if cpu is not None and cpu not in allowed:
-        fail(f"--cpu must be one of the CPUs this process may use ({', '.join(map(str, allowed))}), got {cpu}")
+    if cpu is not None:
+        if not hasattr(os, "sched_getaffinity"):
+            fail("--cpu needs Linux (CPU affinity); leave it out here")
+        allowed = sorted(os.sched_getaffinity(0))
+        if cpu not in allowed:
+            fail(f"--cpu must be one of the CPUs this process may use ({', '.join(map(str, allowed))}), got {cpu}")
     plan = None
     if maneuver is not None:
         try:

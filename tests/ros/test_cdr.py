@@ -62,6 +62,21 @@ def test_decoding_reads_what_rclpy_wrote(
     assert got.angle == pytest.approx(yaw, abs=1e-12)
 
 
+@given(stamps, frames, values, values, angles, values, values, values)
+def test_the_nodes_fallback_for_other_encodings_reads_the_same_fields(
+    stamp: Stamp, frame: str, x: float, y: float, yaw: float, vx: float, vy: float, wz: float
+) -> None:
+    """The nav node hands bytes `cdr` refuses to rclpy, then reads the typed message: same result."""
+    from f110nav.ros.nav_node import _odometry_of_message
+
+    data = encode_odometry(stamp, frame, "base_footprint", OdometryMsg((x, y), yaw, (vx, vy), wz, 0.0))
+    fast_stamp, fast = decode_odometry(data)
+    slow_stamp, slow = _odometry_of_message(deserialize_message(data, Odometry))
+    assert fast_stamp == slow_stamp == stamp
+    assert (slow.loc, slow.vel, slow.ang_vel, slow.stamp) == (fast.loc, fast.vel, fast.ang_vel, fast.stamp)
+    assert slow.angle == pytest.approx(fast.angle, abs=1e-12)
+
+
 @given(stamps, frames, frames, values, values, angles, values, values, values)
 def test_rclpy_reads_the_odometry_we_write(
     stamp: Stamp, frame: str, child: str, x: float, y: float, yaw: float, vx: float, vy: float, wz: float

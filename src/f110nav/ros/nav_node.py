@@ -228,6 +228,8 @@ def _make_node(
                     return
             self._odometry_arrived = self._now()
             self.nav.update_odometry(odom.loc, odom.angle, odom.vel, odom.ang_vel, odom.stamp)
+            if maneuver is not None and self._maneuver_start is None:
+                self._maneuver_start = self._odometry_arrived
             if self._pending_goal and self._goal is not None:
                 self.nav.set_goal(*self._goal)
                 self._pending_goal = False
@@ -236,8 +238,6 @@ def _make_node(
                 self._control(answering=stamp)
             if recorder is not None:
                 recorder.odometry(odom)
-            if maneuver is not None and self._maneuver_start is None:
-                self._maneuver_start = self._now()
 
         def _on_goal(self, msg: Any) -> None:
             try:
