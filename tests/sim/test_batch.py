@@ -85,6 +85,22 @@ def test_random_cars_latencies_and_rates_match(cases: list[tuple[float, ...]], r
     assert_same(specs, rate)
 
 
+def test_wrong_latency_models_end_the_same_way_through_the_limit_cycle_guard() -> None:
+    """Latency estimates 20-30 % off, slow loops included: the batch form of the guard (stop,
+    then open-loop moves from rest) sends each car what `Navigation` sends it alone."""
+    specs = []
+    loops = [*LOOPS, FirstOrder(tau_up=0.06, tau_down=0.25, saturation=3.0)]
+    for d, factor, loop, lat in itertools.product(
+        [0.4, -1.0, 2.0], [0.75, 0.8, 1.2, 1.3], loops, [(0.0, 0.125), (0.085, 0.085)]
+    ):
+        car = load_car("ut-automata").with_changes(speed_loop=loop, latency=Latency(*lat))
+        told = Latency(lat[0] * factor, lat[1] * factor)
+        specs.append(DriveSpec(d, MotionLimits(1.0, 2.0, 2.0), car, latency=told))
+    assert_same(specs, 20.0)
+    batch = run_batch(specs, 20.0)
+    assert batch["completed"].all() and np.max(np.abs(batch["final_error_m"])) <= 1e-3
+
+
 def test_a_noisy_drive_does_not_depend_on_its_batch() -> None:
     noisy = OdometryErrors(position_noise=0.002, speed_noise=0.02, scale_error=0.02)
     car = load_car("ut-automata").with_changes(odometry=noisy, faults=OdometryFaults(drop_rate=0.05))

@@ -1,11 +1,12 @@
 """`Navigation` on raw odometry for N one-dimensional cars at once (numpy arrays, no I/O).
 
 The batch form of the controller for sweeps and benchmarks: the same prediction through the
-commands in flight, the same control law and the same done / settle rules as `Navigation`
-with `estimator=None`, elementwise, so each car's commands equal what `Navigation` would send
-it alone. Odometry is the signed travel along the path (what `Navigation` gets by projecting
-the pose on the goal's arc). All cars of a batch share one control rate and tick together.
-The estimator (Kalman filter, stamp smoothing, jump detection) has no batch form yet.
+commands in flight, the same control law, the same done / settle rules and the same
+limit-cycle guard as `Navigation` with `estimator=None`, elementwise, so each car's
+commands equal what `Navigation` would send it alone. Odometry is the signed travel along
+the path (what `Navigation` gets by projecting the pose on the goal's arc). All cars of a
+batch share one control rate and tick together. The estimator (Kalman filter, stamp
+smoothing, jump detection) has no batch form yet.
 """
 
 from __future__ import annotations
@@ -19,14 +20,14 @@ from numpy.typing import NDArray
 
 from f110nav.core.batch_law import BatchPlan
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
-from f110nav.core.navigation import _FOREVER_S
+from f110nav.core.navigation import _FOREVER_S, _LONGEST_MOVE_S, LATENCY_DOUBT, LIMIT_CYCLE_REVERSALS
 from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.core.vector_loop import Array, VectorLoop
 from f110nav.errors import ConfigError
 
 #: Numeric codes of the phases a batch reports (a subset of `navigation.Phase`).
-BatchPhase = IntEnum("BatchPhase", "IDLE NO_ODOMETRY STALE DRIVE SETTLE DONE")
+BatchPhase = IntEnum("BatchPhase", "IDLE NO_ODOMETRY STALE DRIVE SETTLE DONE CORRECT")
 
 
 class BatchNavigation:
@@ -83,6 +84,14 @@ class BatchNavigation:
         self.done = np.zeros(n, dtype=bool)
         self.phase = np.full(n, BatchPhase.IDLE, dtype=np.int8)
         self.predicted = np.zeros(n)  # m at effect time of the last command
+        # The limit-cycle guard, as in `Navigation`: reversals of the command per goal, and the
+        # open-loop move under way for the (rare) cars whose guard engaged.
+        self.reversals = np.zeros(n, dtype=np.int32)
+        self.last_sign = np.zeros(n, dtype=np.int8)
+        self.guard = np.zeros(n, dtype=bool)
+        self.playback = np.empty(n, dtype=object)  # a list of commands [m/s] per car
+        for car in range(n):
+            self.playback[car] = []
 
     def take(self, idx: NDArray[np.intp]) -> BatchNavigation:
         """The controllers of the cars at `idx` (drop finished cars from a batch)."""
@@ -100,6 +109,9 @@ class BatchNavigation:
         self.goal = np.asarray(distance, dtype=float).copy()
         self.origin = self.odom_position.copy()  # nan where none yet: the first one anchors
         self.done[:] = False
+        self.reversals[:], self.last_sign[:], self.guard[:] = 0, 0, False
+        for moves in self.playback:
+            moves.clear()
 
     def update_odometry(self, idx: NDArray[np.intp], position: Array, speed: Array, stamp: Array) -> None:
         """Newest odometry of the cars at `idx`: travel [m], speed [m/s], stamp [s] (increasing)."""
@@ -136,20 +148,67 @@ class BatchNavigation:
         measured_error = goal - measured
         done = sub.done & ~(np.abs(measured_error) > self.rearm_distance)
         at_rest = (np.abs(measured_speed) <= self.rest_speed) & zero_since
+        guard = sub.guard
+        if guard.any():  # rest despite a wrong dead time, judged where a slow loop rolls to
+            doubt = measured_at - LATENCY_DOUBT * (sub.sensor + sub.actuation)
+            at_rest &= ~guard | sub._predict(measured, measured_speed, doubt, now + sub.actuation)[2]
+            roll = sub.loop.propagate(measured_speed, np.zeros(idx.size), np.full(idx.size, _FOREVER_S))[1]
+            measured_error = np.where(guard, measured_error - roll, measured_error)
         done |= at_rest & (np.abs(measured_error) <= self.tolerance)
         stopped = (np.abs(speed) <= self.rest_speed) & zero_since
-        settle = ~done & (np.abs(to_go) <= self.tolerance) & (stopped | sub._quiet(speed))
+        settle = ~done & ~guard & (np.abs(to_go) <= self.tolerance) & (stopped | sub._quiet(speed))
         velocity = np.zeros(idx.size)
-        drive = np.flatnonzero(~done & ~settle)
+        drive = np.flatnonzero(~done & ~settle & ~guard)
         if drive.size:
             plan = sub.plan if drive.size == idx.size else sub.plan.take(drive)
             target = plan.target_speed(to_go[drive], speed[drive], np.full(drive.size, 0.1 * self.tolerance))
             command = plan.loop.command_for(speed[drive], target, plan.period)
             velocity[drive] = np.where(np.isfinite(command), command, 0.0)
+            self._watch_for_limit_cycle(idx[drive], velocity[drive])
+        phase = np.where(done, BatchPhase.DONE, np.where(settle, BatchPhase.SETTLE, BatchPhase.DRIVE))
+        for i in np.flatnonzero(guard):
+            moves = self.playback[idx[i]]
+            if done[i]:
+                moves.clear()
+                continue
+            if not moves and at_rest[i]:
+                moves.extend(sub._open_loop_move(int(i), float(to_go[i]), float(speed[i])))
+            if moves:
+                velocity[i], phase[i] = moves.pop(0), BatchPhase.CORRECT
+            else:
+                phase[i] = BatchPhase.SETTLE
         self.done[idx] = done
         self.predicted[idx] = position
-        self.phase[idx] = np.where(done, BatchPhase.DONE, np.where(settle, BatchPhase.SETTLE, BatchPhase.DRIVE))
+        self.phase[idx] = phase
         return velocity
+
+    def _watch_for_limit_cycle(self, cars: NDArray[np.intp], velocity: Array) -> None:
+        """Count command reversals per car; latch the guard at LIMIT_CYCLE_REVERSALS."""
+        sign = np.sign(velocity).astype(np.int8)
+        last = self.last_sign[cars]
+        self.reversals[cars] += (sign != 0) & (last != 0) & (sign != last)
+        self.last_sign[cars] = np.where(sign != 0, sign, last)
+        self.guard[cars] |= self.reversals[cars] >= LIMIT_CYCLE_REVERSALS
+
+    def _open_loop_move(self, i: int, distance: float, speed: float) -> list[float]:
+        """Car `i`'s open-loop move onto `distance` [m] from `speed` [m/s] (`Navigation._open_loop_move`)."""
+        plan = self.plan.take(np.array([i]))
+        snap, dt, forever = np.array([0.1 * self.tolerance]), plan.period, np.array([_FOREVER_S])
+        negligible = 0.01 * self.tolerance
+        moved, v, commands = 0.0, np.array([speed]), []
+        for _ in range(round(_LONGEST_MOVE_S / self.period)):
+            target = plan.target_speed(np.array([distance - moved]), v, snap)
+            command = plan.loop.command_for(v, target, dt)
+            if command[0] == 0.0 and v[0] == 0.0 and target[0] == 0.0:
+                break
+            commands.append(float(command[0]))
+            v, step = plan.loop.propagate(v, command, dt)
+            moved += float(step[0])
+            roll = abs(float(plan.loop.propagate(v, np.zeros(1), forever)[1][0]))
+            if target[0] == 0.0 and abs(float(v[0])) * self.period <= negligible and roll <= negligible:
+                commands.append(0.0)
+                break
+        return commands
 
     def _predict(
         self, position: Array, speed: Array, measured_at: Array, until: Array
