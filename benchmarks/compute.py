@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import time
 import tracemalloc
@@ -30,6 +31,8 @@ from f110nav.sim import load_car, run_drive
 from f110nav.sim.batch import DriveSpec, run_batch
 from f110nav.sweep import parse_spec, plan_chunks, run_local
 from f110nav.sweep.output import markdown
+
+logging.getLogger("f110nav").setLevel(logging.ERROR)  # per-drive warnings would bury the tables
 
 LIMITS = MotionLimits(2.0, 3.0, 3.0)
 RATE = 20.0
