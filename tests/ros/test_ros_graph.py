@@ -145,8 +145,11 @@ def test_drives_backwards_on_an_arc(observer: Observer) -> None:
 def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) -> None:
     sim = start("sim")
     assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
-    nav = start("nav", "--goal", "3.0", "--rate", "40")
+    nav = start("nav", "--rate", "40")
     try:
+        # The first goal by topic too: once it is honoured both directions have matched, so the
+        # change below is not raced by DDS discovery (which can take seconds here).
+        assert observer.send_goal(3.0)
         assert observer.spin_until(lambda: observer.pose is not None and observer.pose[0] > 0.3, timeout=20)
         assert observer.send_goal(0.3)
         assert observer.spin_until(lambda: observer.status.done, timeout=20)
