@@ -51,7 +51,8 @@ def echo_node() -> None:
     from rclpy.experimental.events_executor import EventsExecutor
 
     from f110nav.ros import odometry_qos
-    from f110nav.ros.cdr import Stamp, encode_amrl_drive
+    from f110nav.ros.cdr import encode_amrl_drive
+    from f110nav.ros.convert import Stamp
 
     rclpy.init()
     node = rclpy.create_node("latency_echo")
@@ -142,7 +143,8 @@ class Car:
 
     def drive(self, rate: float, count: int) -> Run:
         """Publish `count` odometry messages of the simulated car at `rate` [Hz], goals every 2 s."""
-        from f110nav.ros.cdr import Stamp, encode_odometry
+        from f110nav.ros.cdr import encode_odometry
+        from f110nav.ros.convert import Stamp
         from f110nav.sim.car import OdometryMsg
 
         self.run = Run()

@@ -18,13 +18,13 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from f110nav.ros.cdr import (
     CdrError,
-    Stamp,
     decode_amrl_drive,
     decode_odometry,
     encode_ackermann_drive,
     encode_amrl_drive,
     encode_odometry,
 )
+from f110nav.ros.convert import Stamp
 from f110nav.sim.car import OdometryMsg
 
 values = st.floats(-1e6, 1e6, allow_nan=False)

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import NamedTuple
 
+from f110nav.ros.convert import Stamp, quaternion_yaw  # Stamp: the exact header time both sides use
 from f110nav.sim.car import OdometryMsg
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian, no options
@@ -28,23 +28,6 @@ _TWIST_OFFSET = 8 * (3 + 4 + 36)
 
 class CdrError(ValueError):
     """Bytes that are not a message of the expected type."""
-
-
-class Stamp(NamedTuple):
-    """builtin_interfaces/Time, exactly (no float round trip)."""
-
-    sec: int
-    nanosec: int
-
-    @property
-    def seconds(self) -> float:
-        return self.sec + 1e-9 * self.nanosec
-
-    @classmethod
-    def of_seconds(cls, seconds: float) -> Stamp:
-        """Nearest whole nanosecond."""
-        sec, nanosec = divmod(math.floor(seconds * 1e9 + 0.5), 1_000_000_000)
-        return cls(sec, nanosec)
 
 
 def decode_odometry(data: bytes) -> tuple[Stamp, OdometryMsg]:
@@ -63,9 +46,8 @@ def decode_odometry(data: bytes) -> tuple[Stamp, OdometryMsg]:
         vx, vy, _vz, _wx, _wy, wz = _TWIST.unpack_from(body, start + _TWIST_OFFSET)
     except struct.error as error:
         raise CdrError(f"odometry: truncated ({len(data)} bytes): {error}") from None
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     stamp = Stamp(sec, nanosec)
-    return stamp, OdometryMsg((x, y), yaw, (vx, vy), wz, stamp.seconds)
+    return stamp, OdometryMsg((x, y), quaternion_yaw(qx, qy, qz, qw), (vx, vy), wz, stamp.seconds)
 
 
 def encode_odometry(stamp: Stamp, frame_id: str, child_frame_id: str, odometry: OdometryMsg) -> bytes:

@@ -21,8 +21,8 @@ from f110nav.core.navigation import DriveCommand, Navigation, validate_goal
 from f110nav.core.speed_loop import speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
 from f110nav.ros import configure_environment, odometry_qos, spin_until_signalled
-from f110nav.ros.cdr import CdrError, Stamp, decode_odometry, encode_ackermann_drive, encode_amrl_drive
-from f110nav.ros.convert import curvature_to_steering, seconds_to_stamp, yaw_of
+from f110nav.ros.cdr import CdrError, decode_odometry, encode_ackermann_drive, encode_amrl_drive
+from f110nav.ros.convert import Stamp, curvature_to_steering, seconds_to_stamp, yaw_of
 from f110nav.sim.car import CarModel, OdometryMsg
 from f110nav.sim.presets import estimator_config_for
 

@@ -12,8 +12,8 @@ from typing import Any
 
 from f110nav.core.navigation import DriveCommand
 from f110nav.ros import configure_environment, spin_until_signalled
-from f110nav.ros.cdr import Stamp, encode_odometry
-from f110nav.ros.convert import seconds_to_stamp, set_yaw, steering_to_curvature
+from f110nav.ros.cdr import encode_odometry
+from f110nav.ros.convert import Stamp, seconds_to_stamp, set_yaw, steering_to_curvature
 from f110nav.sim.car import CarModel, CarSimulator, OdometryMsg
 
 
