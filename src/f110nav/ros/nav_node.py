@@ -235,7 +235,7 @@ def _make_node(
                 self._pending_goal = False
             if self.settings.trigger == "odometry":
                 # The command answers this message: its header carries the odometry stamp.
-                self._control(answering=stamp)
+                self._control(self._odometry_arrived, answering=stamp)
             if recorder is not None:
                 recorder.odometry(odom)
 
@@ -252,12 +252,10 @@ def _make_node(
         def _on_timer(self) -> None:
             """The control step (trigger=timer); with trigger=odometry the watchdog: once odometry
             has stopped for longer than odom_timeout, Navigation commands the safe stop."""
-            if (
-                self.settings.trigger == "odometry"
-                and self._now() - self._odometry_arrived <= self.settings.odom_timeout
-            ):
+            now = self._now()
+            if self.settings.trigger == "odometry" and now - self._odometry_arrived <= self.settings.odom_timeout:
                 return
-            self._control(answering=None)
+            self._control(now, answering=None)
 
         def _now(self) -> float:
             """Node time [s]: the system clock (what ROS time is) unless /clock drives it."""
@@ -266,12 +264,10 @@ def _make_node(
                 return float(clock.now().nanoseconds) * 1e-9
             return time.time()
 
-        def _control(self, answering: Stamp | None) -> None:
-            """One control step; `answering`: the odometry stamp it answers (trigger=odometry).
-
-            The command goes out first: status, warnings and the log come after it.
+        def _control(self, now: float, answering: Stamp | None) -> None:
+            """One control step at node time `now` [s]; `answering`: the odometry stamp it answers
+            (trigger=odometry). The command goes out first: status, warnings and the log after it.
             """
-            now = self._now()
             cmd = self.nav.run(now=now)
             if maneuver is not None:
                 cmd = DriveCommand(self._maneuver_speed(now), 0.0)
