@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from f110nav.core.batch_law import BatchPlan
+from f110nav.core.control_law import StepPlan
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
-from f110nav.core.navigation import _FOREVER_S, _LONGEST_MOVE_S, LATENCY_DOUBT, LIMIT_CYCLE_REVERSALS
+from f110nav.core.navigation import _FOREVER_S, LATENCY_DOUBT, LIMIT_CYCLE_REVERSALS, open_loop_move
 from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.core.vector_loop import Array, VectorLoop
@@ -90,8 +91,10 @@ class BatchNavigation:
         self.last_sign = np.zeros(n, dtype=np.int8)
         self.guard = np.zeros(n, dtype=bool)
         self.playback = np.empty(n, dtype=object)  # a list of commands [m/s] per car
+        self.model = np.empty(n, dtype=object)  # each car's (limits, loop), for its open-loop moves
         for car in range(n):
             self.playback[car] = []
+            self.model[car] = (limits[car], loops[car])
 
     def take(self, idx: NDArray[np.intp]) -> BatchNavigation:
         """The controllers of the cars at `idx` (drop finished cars from a batch)."""
@@ -142,7 +145,8 @@ class BatchNavigation:
         measured_at = sub.odom_stamp - sub.sensor
         measured = (sub.odom_position - sub.origin) / scale
         measured_speed = sub.odom_speed / scale
-        position, speed, zero_since = sub._predict(measured, measured_speed, measured_at, now + sub.actuation)
+        position, speed = sub._predict(measured, measured_speed, measured_at, now + sub.actuation)
+        zero_since = sub._all_zero_since(measured_at)
         goal = sub.goal
         to_go = goal - position
         measured_error = goal - measured
@@ -151,7 +155,7 @@ class BatchNavigation:
         guard = sub.guard
         if guard.any():  # rest despite a wrong dead time, judged where a slow loop rolls to
             doubt = measured_at - LATENCY_DOUBT * (sub.sensor + sub.actuation)
-            at_rest &= ~guard | sub._predict(measured, measured_speed, doubt, now + sub.actuation)[2]
+            at_rest &= ~guard | sub._all_zero_since(doubt)
             roll = sub.loop.propagate(measured_speed, np.zeros(idx.size), np.full(idx.size, _FOREVER_S))[1]
             measured_error = np.where(guard, measured_error - roll, measured_error)
         done |= at_rest & (np.abs(measured_error) <= self.tolerance)
@@ -172,7 +176,9 @@ class BatchNavigation:
                 moves.clear()
                 continue
             if not moves and at_rest[i]:
-                moves.extend(sub._open_loop_move(int(i), float(to_go[i]), float(speed[i])))
+                limits, loop = sub.model[i]
+                car_plan = StepPlan.build(limits, loop, self.period)
+                moves.extend(open_loop_move(car_plan, self.tolerance, float(to_go[i]), float(speed[i])))
             if moves:
                 velocity[i], phase[i] = moves.pop(0), BatchPhase.CORRECT
             else:
@@ -190,39 +196,13 @@ class BatchNavigation:
         self.last_sign[cars] = np.where(sign != 0, sign, last)
         self.guard[cars] |= self.reversals[cars] >= LIMIT_CYCLE_REVERSALS
 
-    def _open_loop_move(self, i: int, distance: float, speed: float) -> list[float]:
-        """Car `i`'s open-loop move onto `distance` [m] from `speed` [m/s] (`Navigation._open_loop_move`)."""
-        plan = self.plan.take(np.array([i]))
-        snap, dt, forever = np.array([0.1 * self.tolerance]), plan.period, np.array([_FOREVER_S])
-        negligible = 0.01 * self.tolerance
-        moved, v, commands = 0.0, np.array([speed]), []
-        for _ in range(round(_LONGEST_MOVE_S / self.period)):
-            target = plan.target_speed(np.array([distance - moved]), v, snap)
-            command = plan.loop.command_for(v, target, dt)
-            if command[0] == 0.0 and v[0] == 0.0 and target[0] == 0.0:
-                break
-            commands.append(float(command[0]))
-            v, step = plan.loop.propagate(v, command, dt)
-            moved += float(step[0])
-            roll = abs(float(plan.loop.propagate(v, np.zeros(1), forever)[1][0]))
-            if target[0] == 0.0 and abs(float(v[0])) * self.period <= negligible and roll <= negligible:
-                commands.append(0.0)
-                break
-        return commands
-
-    def _predict(
-        self, position: Array, speed: Array, measured_at: Array, until: Array
-    ) -> tuple[Array, Array, NDArray[np.bool_]]:
-        """State at `until` pushed through the commands in flight (see `prediction.predict`),
-        and whether every command from the one in effect at `measured_at` on is zero."""
+    def _predict(self, position: Array, speed: Array, measured_at: Array, until: Array) -> tuple[Array, Array]:
+        """State at `until` pushed through the commands in flight (see `prediction.predict`)."""
         t, s, v, u = measured_at.copy(), position.copy(), speed.copy(), speed.copy()
-        zero_since = np.ones(self.size, dtype=bool)
         halted = np.zeros(self.size, dtype=bool)
         for j in range(max(self._count - self.slots, 0), self._count):
             col = j % self.slots
             effect, sent = self._effect[:, col], self._sent[:, col]
-            in_effect_then = effect <= measured_at + TIME_EPS
-            zero_since = np.where(in_effect_then, sent == 0.0, zero_since & (sent == 0.0))
             taken = ~halted & (effect <= t + TIME_EPS)
             u = np.where(taken, sent, u)
             halted |= ~taken & (effect >= until - TIME_EPS)
@@ -233,7 +213,15 @@ class BatchNavigation:
                 t, u = np.where(move, effect, t), np.where(move, sent, u)
         rest = until > t
         v_end, ds = self.loop.propagate(v, u, np.where(rest, until - t, 0.0))
-        return np.where(rest, s + ds, s), np.where(rest, v_end, v), zero_since
+        return np.where(rest, s + ds, s), np.where(rest, v_end, v)
+
+    def _all_zero_since(self, time: Array) -> NDArray[np.bool_]:
+        """Is every command from the one in effect at `time` [s] on zero (per car)?"""
+        zero = np.ones(self.size, dtype=bool)
+        for j in range(max(self._count - self.slots, 0), self._count):
+            effect, sent = self._effect[:, j % self.slots], self._sent[:, j % self.slots]
+            zero = np.where(effect <= time + TIME_EPS, sent == 0.0, zero & (sent == 0.0))
+        return zero
 
     def _quiet(self, speed: Array) -> NDArray[np.bool_]:
         """Would commanding 0 now move each car less than 1 % of the tolerance?"""

@@ -344,21 +344,7 @@ class Navigation:
         return self._send(now, velocity, Phase.CORRECT, "open-loop correction from rest", position, speed, 0.0)
 
     def _open_loop_move(self, distance: float, speed: float) -> list[float]:
-        """Commands that take the speed-loop model from `speed` [m/s] over `distance` [m] to rest,
-        in minimum time within the limits: the control law run on the model instead of odometry."""
-        moved, commands = 0.0, []
-        for _ in range(int(_LONGEST_MOVE_S * self.control_rate)):
-            target = self._plan.target_speed(distance - moved, speed, snap=0.1 * self.tolerance)
-            command = self.speed_loop.command_for(speed, target, self.period)
-            if command == 0.0 and speed == 0.0 and target == 0.0:
-                break
-            commands.append(command)
-            speed, step = self.speed_loop.propagate(speed, command, self.period)
-            moved += step
-            if target == 0.0 and self._quiet(speed):
-                commands.append(0.0)
-                break
-        return commands
+        return open_loop_move(self._plan, self.tolerance, distance, speed)
 
     def _measurement(self) -> tuple[float, float, float, float]:
         """(time [s], position [m], speed [m/s], position std [m]) of the newest state known.
@@ -373,15 +359,7 @@ class Navigation:
         return odom.stamp - self.latency.sensor, self._measured, odom.speed / self.odometry_scale, 0.0
 
     def _quiet(self, speed: float) -> bool:
-        """Is `speed` so slow that commanding 0 now moves the car less than 1 % of tolerance?
-
-        Both what one more period would cover and what a lagging loop rolls on must be tiny;
-        otherwise the control law finishes the stop (exactly, and within the limits).
-        """
-        negligible = 0.01 * self.tolerance
-        if abs(speed) * self.period > negligible:
-            return False
-        return abs(self.speed_loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= negligible
+        return _quiet(self.speed_loop, self.period, self.tolerance, speed)
 
     def _reject(self, why: str) -> bool:
         self._rejected += 1
@@ -415,6 +393,37 @@ class Navigation:
             rejected_odometry=self._rejected,
         )
         return DriveCommand(velocity=velocity, curvature=self._curvature)
+
+
+def open_loop_move(plan: StepPlan, tolerance: float, distance: float, speed: float) -> list[float]:
+    """Commands that take the plan's speed-loop model from `speed` [m/s] over `distance` [m] to
+    rest, in minimum time within the limits: the control law run on the model instead of odometry
+    (the limit-cycle guard's correction; `BatchNavigation` uses it too)."""
+    loop, moved, commands = plan.loop, 0.0, []
+    for _ in range(round(_LONGEST_MOVE_S / plan.period)):
+        target = plan.target_speed(distance - moved, speed, snap=0.1 * tolerance)
+        command = loop.command_for(speed, target, plan.period)
+        if command == 0.0 and speed == 0.0 and target == 0.0:
+            break
+        commands.append(command)
+        speed, step = loop.propagate(speed, command, plan.period)
+        moved += step
+        if target == 0.0 and _quiet(loop, plan.period, tolerance, speed):
+            commands.append(0.0)
+            break
+    return commands
+
+
+def _quiet(loop: SpeedLoop, period: float, tolerance: float, speed: float) -> bool:
+    """Is `speed` so slow that commanding 0 now moves the car less than 1 % of tolerance?
+
+    Both what one more period would cover and what a lagging loop rolls on must be tiny;
+    otherwise the control law finishes the stop (exactly, and within the limits).
+    """
+    negligible = 0.01 * tolerance
+    if abs(speed) * period > negligible:
+        return False
+    return abs(loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= negligible
 
 
 def _phase(speed: float, target: float) -> Phase:
