@@ -120,6 +120,16 @@ def observer() -> Iterator[Observer]:
     obs.close()
 
 
+def seconds_to_zero_after_killing(observer: Observer, sim: subprocess.Popen[str]) -> float:
+    """Drive off, SIGKILL the odometry source mid-drive; how long until the node commands 0 [s]."""
+    assert observer.send_goal(2.0)
+    assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
+    killed = time.time()
+    stop(sim, signal.SIGKILL)
+    assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
+    return next(t for t, v, _ in observer.drive if t >= killed and v == 0.0) - killed
+
+
 def drive_once(observer: Observer, distance: float, curvature: float) -> float:
     sim = start("sim")
     assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
@@ -155,17 +165,13 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
         assert observer.spin_until(lambda: observer.status.done, timeout=20)
         assert observer.pose is not None and observer.pose[0] < 2.0  # the 3 m goal was replaced
         # Odometry source dies while driving: the command must be 0 within 0.3 s.
-        assert observer.send_goal(2.0)
-        assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
-        killed = time.time()
-        stop(sim, signal.SIGKILL)
-        assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
-        first_zero = next(t for t, v, _ in observer.drive if t >= killed and v == 0.0)
-        assert first_zero - killed <= 0.3
+        assert seconds_to_zero_after_killing(observer, sim) <= 0.3
         # SIGINT: the node publishes a zero command before it exits.
         observer.drive.clear()
         nav.send_signal(signal.SIGINT)
-        assert nav.wait(timeout=10) == 0
+        # Keep taking messages while it exits (once, waiting without spinning, none arrived: unread
+        # samples of a writer whose process has ended seem to be lost with its shared memory).
+        assert observer.spin_until(lambda: nav.poll() is not None, timeout=10) and nav.returncode == 0
         observer.spin_until(lambda: False, timeout=0.5)
         assert observer.drive and observer.drive[-1][1] == 0.0
     finally:
@@ -210,13 +216,7 @@ def test_odometry_triggered_node_answers_each_message_and_still_stops_safely(obs
         moving = [stamp for stamp, velocity in answers if velocity != 0.0]
         unanswered = [stamp for stamp in moving if stamp not in odometry]
         assert len(moving) > 40 and not unanswered, f"{len(unanswered)} of {len(moving)} answer no odometry"
-        assert observer.send_goal(2.0)
-        assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
-        killed = time.time()
-        stop(sim, signal.SIGKILL)
-        assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
-        first_zero = next(t for t, v, _ in observer.drive if t >= killed and v == 0.0)
-        assert first_zero - killed <= 0.3
+        assert seconds_to_zero_after_killing(observer, sim) <= 0.3
     finally:
         stop(nav)
         stop(sim)
