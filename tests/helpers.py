@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from f110nav import DriveCommand, Navigation
-from f110nav.sim import CarSimulator, OdometryMsg
+from f110nav.sim import CarModel, CarSimulator, OdometryMsg, load_car
 
 Filter = Callable[[OdometryMsg], list[OdometryMsg]]
 
@@ -50,3 +50,8 @@ def hold_speed(sim: CarSimulator, nav: Navigation, speed: float, *, until: float
     sim.advance_to(until)
     for msg in sim.take_odometry(until):
         nav.update_odometry(**msg.kwargs())
+
+
+def exact_ut() -> CarModel:
+    """The ut-automata car with the exact integration: micrometre checks of a known car."""
+    return load_car("ut-automata-exact")

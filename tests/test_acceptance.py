@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from f110nav import FirstOrder, Ideal, Latency, MotionLimits, Navigation, RateLimited, SpeedLoop
 from f110nav.baselines import SeedCheckpoint11
-from f110nav.sim import acceptance_failures, load_car, run_drive
+from f110nav.sim import acceptance_failures, run_drive
+from tests.helpers import exact_ut
 
 
 @st.composite
@@ -46,7 +47,7 @@ def test_random_drives_stop_within_a_millimetre_in_near_minimum_time(
     scenario: tuple[MotionLimits, Latency, float, float, float, SpeedLoop, int],
 ) -> None:
     limits, latency, distance, curvature, rate, loop, seed = scenario
-    car = load_car("ut-automata").with_changes(speed_loop=loop, latency=latency)
+    car = exact_ut().with_changes(speed_loop=loop, latency=latency)
     nav = Navigation(limits=limits, latency=latency, control_rate=rate, speed_loop=car.controller_speed_loop())
     result = run_drive(nav, car, distance=distance, curvature=curvature, limits=limits, control_rate=rate, seed=seed)
     assert acceptance_failures(result) == []
@@ -64,7 +65,7 @@ def test_a_wrong_latency_estimate_still_ends_at_rest_on_the_goal(
     On raw odometry: with the estimator, a model this far off can also fool its jump detector
     (a false re-anchoring of ~2 cm; see the README roadmap)."""
     limits, latency, distance, curvature, rate, loop, seed = scenario
-    car = load_car("ut-automata").with_changes(speed_loop=loop, latency=latency)
+    car = exact_ut().with_changes(speed_loop=loop, latency=latency)
     told = Latency(sensor=latency.sensor * factor, actuation=latency.actuation * factor)
     nav = Navigation(
         limits=limits, latency=told, control_rate=rate, speed_loop=car.controller_speed_loop(), estimator=None
@@ -79,9 +80,7 @@ def test_a_wrong_latency_estimate_still_ends_at_rest_on_the_goal(
 def test_the_seed_baseline_misses_the_same_targets() -> None:
     # The checks can fail: the course's algorithm brakes early and overshoots by centimetres.
     limits = MotionLimits(1.0, 4.0, 4.0)
-    result = run_drive(
-        SeedCheckpoint11(limits), load_car("ut-automata"), distance=2.0, limits=limits, control_rate=20.0
-    )
+    result = run_drive(SeedCheckpoint11(limits), exact_ut(), distance=2.0, limits=limits, control_rate=20.0)
     failures = acceptance_failures(result)
     assert any("stop error" in f for f in failures)
     assert any("T - T*" in f for f in failures)

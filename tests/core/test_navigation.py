@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from f110nav import ConfigError, DriveCommand, FirstOrder, Latency, MotionLimits, Navigation, Phase
-from f110nav.sim import CarModel, CarSimulator, OdometryMsg, load_car, run_drive
-from tests.helpers import hold_speed, loop
+from f110nav.sim import CarModel, CarSimulator, OdometryMsg, run_drive
+from tests.helpers import exact_ut, hold_speed, loop
 
 LIMITS = MotionLimits(max_speed=1.0, max_accel=4.0, max_decel=4.0)
 ODOM: dict[str, Any] = {"loc": (0.0, 0.0), "angle": 0.0, "vel": (0.0, 0.0), "ang_vel": 0.0}
@@ -62,7 +62,7 @@ def test_no_odometry_means_stop_with_a_reason() -> None:
 
 
 def test_stale_odometry_commands_zero_within_the_timeout_and_resumes() -> None:
-    car = load_car("ut-automata")
+    car = exact_ut()
     sim = CarSimulator(car, seed=3, start_time=-0.2)
     nav = ut_nav()
     nav.set_goal(3.0)
@@ -82,7 +82,7 @@ def test_stale_odometry_commands_zero_within_the_timeout_and_resumes() -> None:
 
 
 def test_bad_odometry_is_rejected_and_never_changes_a_command(caplog: pytest.LogCaptureFixture) -> None:
-    car = load_car("ut-automata")
+    car = exact_ut()
 
     def run(inject: bool) -> list[tuple[float, DriveCommand]]:
         sim = CarSimulator(car, seed=5, start_time=-0.2)
@@ -128,7 +128,7 @@ def test_rejection_is_reported_by_the_return_value() -> None:
 # -- clean ends -------------------------------------------------------------------------------
 def test_ends_with_exact_zeros_and_stays_done() -> None:
     nav = ut_nav()
-    car = load_car("ut-automata")
+    car = exact_ut()
     result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0, hold=2.0)
     assert result.completed
     assert abs(result.final_error_m) <= 1e-3
@@ -144,7 +144,7 @@ def test_ends_with_exact_zeros_and_stays_done() -> None:
 
 def test_a_residual_error_is_corrected_with_a_gentle_move() -> None:
     # The controller underestimates the actuation latency, so it first stops a little long.
-    car = load_car("ut-automata").with_changes(latency=Latency(0.0, 0.03))
+    car = exact_ut().with_changes(latency=Latency(0.0, 0.03))
     nav = ut_nav()
     result = run_drive(nav, car, distance=1.0, limits=LIMITS, control_rate=20.0)
     assert result.completed
@@ -158,13 +158,13 @@ def test_a_residual_error_is_corrected_with_a_gentle_move() -> None:
 # -- from any state ---------------------------------------------------------------------------
 def test_negative_distance_drives_backwards() -> None:
     nav = ut_nav()
-    result = run_drive(nav, load_car("ut-automata"), distance=-1.0, limits=LIMITS, control_rate=20.0)
+    result = run_drive(nav, exact_ut(), distance=-1.0, limits=LIMITS, control_rate=20.0)
     assert max(result.control.velocity) <= 0.0
     assert abs(result.final_error_m) <= 1e-3
 
 
 def test_takes_over_a_car_that_is_already_moving() -> None:
-    car = load_car("ut-automata")
+    car = exact_ut()
     sim = CarSimulator(car, seed=2, start_time=0.0)
     nav = ut_nav()
     hold_speed(sim, nav, 0.8, until=1.0)
@@ -178,7 +178,7 @@ def test_takes_over_a_car_that_is_already_moving() -> None:
 
 def test_goal_inside_the_stopping_distance_brakes_and_comes_back() -> None:
     limits = MotionLimits(3.0, 3.0, 6.0)
-    car = load_car("ut-automata")
+    car = exact_ut()
     sim = CarSimulator(car, seed=4, start_time=0.0)
     nav = Navigation(limits=limits, latency=Latency(), control_rate=40.0)
     hold_speed(sim, nav, 3.0, until=1.5)
@@ -194,7 +194,7 @@ def test_goal_inside_the_stopping_distance_brakes_and_comes_back() -> None:
 
 
 def test_a_goal_changed_mid_drive_is_honoured() -> None:
-    car = load_car("ut-automata").with_changes(latency=Latency(0.085, 0.085))
+    car = exact_ut().with_changes(latency=Latency(0.085, 0.085))
     nav = Navigation(limits=LIMITS, latency=car.latency, control_rate=20.0)
 
     def carrot(now: float, controller: object) -> None:

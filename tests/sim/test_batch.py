@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from f110nav import FirstOrder, Ideal, Latency, MotionLimits, Navigation, RateLimited, SpeedLoop
 from f110nav.errors import ConfigError
-from f110nav.sim import OdometryErrors, OdometryFaults, load_car, run_drive
+from f110nav.sim import OdometryErrors, OdometryFaults, run_drive
 from f110nav.sim.batch import OUTCOME_FIELDS, DriveSpec, outcome_of, run_batch
+from tests.helpers import exact_ut
 
 LOOPS: list[SpeedLoop] = [Ideal(), RateLimited(9.0), FirstOrder(tau_up=0.15, tau_down=0.1, saturation=10.0)]
 #: How close the two engines must agree, per field (times in s, distances in m, speeds m/s).
@@ -45,7 +46,7 @@ def test_the_core_grid_gives_the_single_car_results() -> None:
     for d, lim, lat, loop in itertools.product(
         [0.05, -0.3, 2.0, -5.0], [(1, 4, 4), (6, 6, 2)], [(0.0, 0.0), (0.085, 0.085), (0.02, 0.2)], LOOPS
     ):
-        car = load_car("ut-automata").with_changes(speed_loop=loop, latency=Latency(*lat))
+        car = exact_ut().with_changes(speed_loop=loop, latency=Latency(*lat))
         specs.append(DriveSpec(d, MotionLimits(*lim), car))
     assert_same(specs, 20.0)
     assert np.max(np.abs(run_batch(specs, 20.0)["final_error_m"])) < 1e-6
@@ -78,7 +79,7 @@ def test_random_cars_latencies_and_rates_match(cases: list[tuple[float, ...]], r
     agree statistically, not to 1e-9 m."""
     specs = []
     for dist, sign, vmax, acc, dec, sensor, act, loop, scale in cases:
-        car = load_car("ut-automata").with_changes(
+        car = exact_ut().with_changes(
             speed_loop=LOOPS[int(loop)], latency=Latency(sensor, act), odometry=OdometryErrors(scale_error=scale)
         )
         specs.append(DriveSpec(sign * dist, MotionLimits(vmax, acc, dec), car))
@@ -93,7 +94,7 @@ def test_wrong_latency_models_end_the_same_way_through_the_limit_cycle_guard() -
     for d, factor, loop, lat in itertools.product(
         [0.4, -1.0, 2.0], [0.75, 0.8, 1.2, 1.3], loops, [(0.0, 0.125), (0.085, 0.085)]
     ):
-        car = load_car("ut-automata").with_changes(speed_loop=loop, latency=Latency(*lat))
+        car = exact_ut().with_changes(speed_loop=loop, latency=Latency(*lat))
         told = Latency(lat[0] * factor, lat[1] * factor)
         specs.append(DriveSpec(d, MotionLimits(1.0, 2.0, 2.0), car, latency=told))
     assert_same(specs, 20.0)
@@ -103,7 +104,7 @@ def test_wrong_latency_models_end_the_same_way_through_the_limit_cycle_guard() -
 
 def test_a_noisy_drive_does_not_depend_on_its_batch() -> None:
     noisy = OdometryErrors(position_noise=0.002, speed_noise=0.02, scale_error=0.02)
-    car = load_car("ut-automata").with_changes(odometry=noisy, faults=OdometryFaults(drop_rate=0.05))
+    car = exact_ut().with_changes(odometry=noisy, faults=OdometryFaults(drop_rate=0.05))
     limits = MotionLimits(1.0, 3.0, 3.0)
     specs = [DriveSpec(0.3 + 0.1 * i, limits, car, seed=i) for i in range(8)]
     together = run_batch(specs, 20.0)
@@ -116,7 +117,7 @@ def test_a_noisy_drive_does_not_depend_on_its_batch() -> None:
 
 
 def test_the_batch_refuses_what_it_cannot_model() -> None:
-    car = load_car("ut-automata")
+    car = exact_ut()
     limits = MotionLimits(1.0, 3.0, 3.0)
     with pytest.raises(ConfigError, match="control_rate"):
         run_batch([DriveSpec(1.0, limits, car)], 30.0)  # 33.3 ms is not a whole number of 5 ms steps

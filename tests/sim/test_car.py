@@ -11,6 +11,7 @@ from f110nav import DriveCommand, FirstOrder, Ideal, Latency
 from f110nav.errors import ConfigError
 from f110nav.sim import CarModel, CarSimulator, OdometryErrors, car_from_dict, car_to_toml, load_car, preset_names
 from f110nav.sim.car import OdometryMsg
+from tests.helpers import exact_ut
 
 
 def drive_open_loop(sim: CarSimulator, speed: float, curvature: float, until: float, every: float = 0.05) -> None:
@@ -33,7 +34,7 @@ def test_presets_are_shipped() -> None:
 
 
 def test_speed_slews_at_9_mps2_and_is_clamped_to_8_mps() -> None:
-    sim = CarSimulator(load_car("ut-automata"))
+    sim = CarSimulator(exact_ut())
     drive_open_loop(sim, 20.0, 0.0, until=0.5)
     speeds = np.asarray(sim.trace.speed)
     assert np.max(np.diff(speeds)) == pytest.approx(9.0 * 0.005)
@@ -42,7 +43,7 @@ def test_speed_slews_at_9_mps2_and_is_clamped_to_8_mps() -> None:
 
 
 def test_curvature_is_clamped_and_arcs_are_exact() -> None:
-    sim = CarSimulator(load_car("ut-automata"), seed=1)
+    sim = CarSimulator(exact_ut(), seed=1)
     drive_open_loop(sim, 1.0, 5.0, until=4.0)
     x, y, theta = sim.pose
     radius = 0.98
@@ -52,7 +53,7 @@ def test_curvature_is_clamped_and_arcs_are_exact() -> None:
 
 
 def test_an_old_command_counts_as_zero() -> None:
-    sim = CarSimulator(load_car("ut-automata"))
+    sim = CarSimulator(exact_ut())
     drive_open_loop(sim, 1.0, 0.0, until=1.0)
     assert sim.speed == 1.0
     sim.advance_to(1.0 + 0.05 + 0.1 + 1e-3)  # last command sent at 0.95 s -> stale after 1.05 s
@@ -62,7 +63,7 @@ def test_an_old_command_counts_as_zero() -> None:
 
 
 def test_non_finite_commands_are_ignored() -> None:
-    sim = CarSimulator(load_car("ut-automata"))
+    sim = CarSimulator(exact_ut())
     drive_open_loop(sim, 0.5, 0.0, until=0.5)
     sim.send(DriveCommand(math.nan, 0.0), 0.5)
     sim.send(DriveCommand(1.0, math.inf), 0.5)
@@ -72,7 +73,7 @@ def test_non_finite_commands_are_ignored() -> None:
 
 
 def test_odometry_at_40_hz_from_a_random_frame() -> None:
-    sims = [CarSimulator(load_car("ut-automata"), seed=s) for s in (1, 2)]
+    sims = [CarSimulator(exact_ut(), seed=s) for s in (1, 2)]
     for sim in sims:
         drive_open_loop(sim, 1.0, 0.0, until=1.0)
     msgs = [sim.take_odometry(1.0) for sim in sims]

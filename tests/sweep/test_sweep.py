@@ -18,6 +18,7 @@ mode = "grid"
 repeats = 2
 [axes]
 controller = ["f110nav-raw", "f110nav", "seed-1.2", "ruckig"]
+preset = ["ut-automata-exact"]
 distance = [0.5, -1.0]
 latency_sensor = [0.085]
 latency_actuation = [0.085]
@@ -109,6 +110,7 @@ def test_dask_local_cluster_gives_the_local_rows(tmp_path: Path) -> None:
             "sweep": {"mode": "random", "samples": 24, "seed": 11, "chunk": 5},
             "axes": {
                 "controller": ["f110nav-raw", "seed-1.2"],
+                "preset": ["ut-automata-exact"],
                 "distance": {"min": -1.0, "max": 1.0},
                 "latency_sensor": {"min": 0.0, "max": 0.1},
                 "position_noise": [0.0, 0.002],

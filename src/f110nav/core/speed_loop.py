@@ -188,12 +188,19 @@ class FirstOrder(SpeedLoop):
 
     tau_up [s] applies while |v| grows (speeding up), tau_down [s] while it shrinks (braking);
     ESC speed loops and proportional speed controllers behave so. saturation [m/s^2].
+
+    rest_gain (0, 1]: the loop's gain is this fraction of its usual one while the car stands
+    (|v| < rest_speed [m/s]) or moves against the command (u and v of opposite signs), as a
+    proportional loop fighting static friction or an ESC's brake-then-reverse logic does: the
+    time constant there is tau / rest_gain. 1 (the default) is the plain first-order loop.
     """
 
     tau_up: float = 0.1
     tau_down: float = 0.1
     saturation: float = 10.0
     max_command: float = math.inf
+    rest_gain: float = 1.0
+    rest_speed: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("tau_up", "tau_down"):
@@ -207,19 +214,36 @@ class FirstOrder(SpeedLoop):
             "saturation",
             require_range("speed_loop.saturation", self.saturation, low=0.0, low_open=True, unit="m/s^2"),
         )
+        object.__setattr__(
+            self, "rest_gain", require_range("speed_loop.rest_gain", self.rest_gain, low=0.01, high=1.0)
+        )
+        object.__setattr__(
+            self,
+            "rest_speed",
+            require_range("speed_loop.rest_speed", self.rest_speed, low=0.0, high=1.0, low_open=True, unit="m/s"),
+        )
         _validate_max_command(self)
 
     @property
     def kind(self) -> str:
         return "first_order"
 
+    def to_dict(self) -> dict[str, float | str]:
+        data = super().to_dict()
+        if self.rest_gain == 1.0:  # the plain loop: its profile needs no rest keys
+            data.pop("rest_gain")
+            data.pop("rest_speed")
+        return data
+
     def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
         u = self._clamp(u)
         left = dt
         dist = 0.0
         sat = self.saturation
-        # At most: saturated slew, exponential, zero crossing, then both again in reverse.
-        for _ in range(8):
+        slow = self.rest_gain < 1.0
+        # Segments end where the law changes: saturated slew -> exponential, a zero crossing (up
+        # and down constants swap) and, with a rest gain, |v| = rest_speed.
+        for _ in range(16):
             if left <= 0.0:
                 break
             gap = u - v
@@ -227,25 +251,33 @@ class FirstOrder(SpeedLoop):
                 dist += v * left
                 left = 0.0
                 break
-            speeding_up = v == 0.0 or (gap > 0.0) == (v > 0.0)
+            probe = v if v != 0.0 else gap  # the side the speed is on just after now
+            speeding_up = (gap > 0.0) == (probe > 0.0)
             tau = self.tau_up if speeding_up else self.tau_down
-            crosses_zero = not speeding_up and u * v < 0.0
+            bound = 0.0 if u * v < 0.0 else math.nan  # the next speed where the law changes
+            if slow:
+                edge = self.rest_speed
+                if abs(v) < edge or (abs(v) == edge and not speeding_up) or u * v < 0.0:
+                    tau /= self.rest_gain
+                for b in (edge, -edge):
+                    if (v < b < u or u < b < v) and (math.isnan(bound) or abs(b - v) < abs(bound - v)):
+                        bound = b
             if abs(gap) > sat * tau * (1.0 + 1e-12):
-                seg = min(left, (abs(gap) - sat * tau) / sat)
-                hit_zero = crosses_zero and abs(v) / sat <= seg
-                if hit_zero:
-                    seg = abs(v) / sat
-                v_new = 0.0 if hit_zero else v + math.copysign(sat * seg, gap)
+                knee = u - math.copysign(sat * tau, gap)  # where the exponential takes over
+                end = knee if math.isnan(bound) or abs(knee - v) <= abs(bound - v) else bound
+                need = abs(end - v) / sat
+                seg = min(left, need)
+                v_new = end if seg >= need and end == bound else v + math.copysign(sat * seg, gap)
                 dist += 0.5 * (v + v_new) * seg
             else:
                 seg = left
-                hit_zero = False
-                if crosses_zero:
-                    t_zero = tau * math.log((v - u) / -u)
-                    if t_zero <= seg:
-                        seg, hit_zero = t_zero, True
+                hit = False
+                if not math.isnan(bound):
+                    t_bound = tau * math.log((v - u) / (bound - u))
+                    if t_bound <= seg:
+                        seg, hit = t_bound, True
                 decay = math.exp(-seg / tau)
-                v_new = 0.0 if hit_zero else u + (v - u) * decay
+                v_new = bound if hit else u + (v - u) * decay
                 dist += u * seg + (v - u) * tau * (1.0 - decay)
             v = v_new
             left -= seg
@@ -259,12 +291,14 @@ class FirstOrder(SpeedLoop):
     def command_for(self, v0: float, v1: float, dt: float) -> float:
         # Closed form while unsaturated and not crossing zero: v1 = u + (v0 - u) e^(-dt/tau).
         same_side = v0 == 0.0 or v1 == 0.0 or (v0 > 0.0) == (v1 > 0.0)
-        if same_side and dt > 0.0:
+        plain_gain = self.rest_gain == 1.0
+        plain = plain_gain or min(abs(v0), abs(v1)) >= self.rest_speed
+        if same_side and plain and dt > 0.0:
             speeding_up = abs(v1) > abs(v0)
             tau = self.tau_up if speeding_up else self.tau_down
             decay = math.exp(-dt / tau)
             u = (v1 - v0 * decay) / (1.0 - decay)
-            if abs(u - v0) <= self.saturation * tau and abs(u) <= self.max_command:
+            if abs(u - v0) <= self.saturation * tau and abs(u) <= self.max_command and (plain_gain or u * v0 >= 0.0):
                 return u
         return super().command_for(v0, v1, dt)
 
@@ -276,7 +310,7 @@ class FirstOrder(SpeedLoop):
             return 0.0
         tau = self.tau_down
         decay = math.exp(-dt / tau)
-        if dv / (1.0 - decay) <= self.saturation * tau:
+        if self.rest_gain == 1.0 and dv / (1.0 - decay) <= self.saturation * tau:
             # integral of the normalised exponential step: tau - dt e^(-dt/tau) / (1 - e^(-dt/tau))
             return dv * (tau - dt * decay / (1.0 - decay))
         return super().braking_excess(dv, dt)

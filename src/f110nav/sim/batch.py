@@ -26,7 +26,7 @@ from f110nav.core.batch_navigation import BatchNavigation
 from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.prediction import TIME_EPS
 from f110nav.core.profile import optimal_time
-from f110nav.core.speed_loop import SpeedLoop
+from f110nav.core.speed_loop import FirstOrder, SpeedLoop
 from f110nav.core.vector_loop import Array, VectorLoop
 from f110nav.errors import ConfigError
 from f110nav.sim.car import CarModel, OdometryFaults
@@ -115,6 +115,12 @@ def run_batch(
 
 def unsupported(car: CarModel, control_rate: float) -> ConfigError | None:
     """Why the batch engine cannot drive `car` at `control_rate` (None: it can)."""
+    if car.integration != "exact":
+        return ConfigError("car.integration", '"exact" in the batch engine (use the single-car engine)', car.integration)
+    if isinstance(car.speed_loop, FirstOrder) and car.speed_loop.rest_gain != 1.0:
+        return ConfigError("speed_loop.rest_gain", "1 in the batch engine (use the single-car engine)", car.speed_loop.rest_gain)
+    if car.odometry.stamp != "publication":
+        return ConfigError("odometry.stamp", '"publication" in the batch engine', car.odometry.stamp)
     clean = OdometryFaults()
     changed = {k for k in OdometryFaults.__dataclass_fields__ if getattr(car.faults, k) != getattr(clean, k)}
     if changed - _SUPPORTED_FAULTS:

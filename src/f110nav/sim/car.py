@@ -7,11 +7,16 @@ ignored, and the odometry frame starts at a random pose. Added, because real car
 sensor and actuation latency, odometry position / heading / speed noise and scale error, and
 the other speed-loop models.
 
-Two deliberate differences from the UT simulator, both to make it exact rather than
-approximately right: a command takes effect at its exact arrival time (the 5 ms step is split
-there instead of waiting for the next tick), and position integrates the speed exactly within a
-step (UT uses the end-of-step speed for the whole step). A controller that is told the true car
-can therefore be checked to the micrometre.
+Two integrations (`CarModel.integration`):
+
+- "ut" (the `ut-automata` preset): `simulator.cc` as it is. The loop ticks every 5 ms (waking a
+  little late each time, `tick_jitter`), takes the newest command that has arrived by the tick,
+  steps the speed and moves by the END-of-step speed times the step, in float32; odometry is
+  published, stamped with the tick's time, when strictly more than 1/odom_rate s have passed
+  since the last publication (so every 5th or 6th tick at 40 Hz: 33-40 Hz).
+- "exact": a command takes effect at its exact arrival time (the step is split there) and
+  position integrates the speed exactly within a step; odometry every 1/odom_rate s. A
+  controller told the true car can be checked to the micrometre on it.
 """
 
 from __future__ import annotations
@@ -31,19 +36,29 @@ from f110nav.core.speed_loop import RateLimited, SpeedLoop
 from f110nav.errors import ConfigError, require_range, validate_fields
 
 
+#: How odometry is stamped: "publication" — when it is sent, i.e. the state is the sensor
+#: latency older than its stamp (f110nav's definition of sensor latency); "measurement" — when
+#: the state was measured, though it is still delivered the sensor latency later.
+STAMP_MODES = ("publication", "measurement")
+#: The car's integration scheme (see the module docstring).
+INTEGRATIONS = ("exact", "ut")
+
+
 @dataclass(frozen=True)
 class OdometryErrors:
     """How the car's odometry differs from the truth.
 
     position_noise [m] and heading_noise [rad]: white noise std on each reported pose;
     speed_noise: relative std of the reported speed (0.02 = 2 %); scale_error: the odometry
-    reports (1 + scale_error) times the true travel (wheel radius error).
+    reports (1 + scale_error) times the true travel (wheel radius error); stamp: one of
+    STAMP_MODES.
     """
 
     position_noise: float = 0.0
     heading_noise: float = 0.0
     speed_noise: float = 0.0
     scale_error: float = 0.0
+    stamp: str = "publication"
 
     def __post_init__(self) -> None:
         ranges = {
@@ -53,6 +68,8 @@ class OdometryErrors:
             "scale_error": (-0.5, 0.5, ""),
         }
         validate_fields(self, "odometry", ranges)
+        if self.stamp not in STAMP_MODES:
+            raise ConfigError("odometry.stamp", "one of " + ", ".join(STAMP_MODES), self.stamp)
 
 
 @dataclass(frozen=True)
@@ -81,6 +98,8 @@ class OdometryFaults:
     jump_theta: float = 0.0
     stall_time: float = math.inf
     stall_duration: float = 0.0
+    bad_stamp_time: float = math.inf
+    bad_stamp_offset: float = 0.0
 
     def __post_init__(self) -> None:
         ranges = {
@@ -95,9 +114,10 @@ class OdometryFaults:
             "jump_y": (-1e4, 1e4, "m"),
             "jump_theta": (-math.pi, math.pi, "rad"),
             "stall_duration": (0.0, 1e4, "s"),
+            "bad_stamp_offset": (-1e7, 1e7, "s"),
         }
         validate_fields(self, "faults", ranges)
-        for name in ("jump_time", "stall_time"):
+        for name in ("jump_time", "stall_time", "bad_stamp_time"):
             value = getattr(self, name)
             if not (isinstance(value, float) and value == math.inf):
                 value = require_range(f"faults.{name}", value, low=-1e6, high=1e6, unit="s (or inf: never)")
@@ -118,6 +138,8 @@ class CarModel:
     odom_rate: float = 40.0  # Hz, must divide the step grid
     odometry: OdometryErrors = field(default_factory=OdometryErrors)
     faults: OdometryFaults = field(default_factory=OdometryFaults)
+    integration: str = "exact"  # one of INTEGRATIONS
+    tick_jitter: float = 0.0  # s, "ut" only: each tick wakes up to this much late (uniform)
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -139,6 +161,10 @@ class CarModel:
         if abs(steps - round(steps)) > 1e-6:
             raise ConfigError("car.odom_rate", f"a rate whose period is a whole number of {self.step:g} s steps", rate)
         object.__setattr__(self, "odom_rate", rate)
+        if self.integration not in INTEGRATIONS:
+            raise ConfigError("car.integration", "one of " + ", ".join(INTEGRATIONS), self.integration)
+        jitter = require_range("car.tick_jitter", self.tick_jitter, low=0.0, high=0.5 * self.step, unit="s")
+        object.__setattr__(self, "tick_jitter", jitter)
 
     def controller_speed_loop(self) -> SpeedLoop:
         """The speed loop as a controller should model it: with the car's command clamp."""
@@ -199,8 +225,22 @@ class CarSimulator:
         self._held: OdometryMsg | None = None  # a message waiting to be delivered out of order
         self._burst_until = -math.inf
         self._jumped = False
+        self._bad_stamped = False
         self.ignored_commands = 0
         self.trace = SimTrace()
+        self._ut = car.integration == "ut"
+        if self._ut:
+            # simulator.cc's loop: its own phase against the controller's clock, float32 state,
+            # the odometry frame's origin within +-10 m as it draws it.
+            self._phase = float(self._rng.uniform(0.0, car.step))
+            self._next_tick = start_time + self._phase
+            self._last_publication = -math.inf
+            f32 = np.float32
+            self._ox, self._oy, self._otheta = float(f32(self._ox / 5.0)), float(f32(self._oy / 5.0)), float(
+                f32(self._otheta)
+            )
+            self._record()
+            return
         self._record()
         self._sample_odometry()
 
@@ -231,7 +271,14 @@ class CarSimulator:
         self._pending.append((arrival, command.velocity, command.curvature))
 
     def advance_to(self, t: float) -> None:
-        """Simulate up to exactly `t` [s]; a command arriving at `t` itself applies after it."""
+        """Simulate up to exactly `t` [s]; a command arriving at `t` itself applies after it.
+
+        With the "ut" integration the state moves in ticks: after this call it is the state of
+        the last tick at or before `t`.
+        """
+        if self._ut:
+            self._advance_ut(t)
+            return
         step = self.car.step
         while self._t < t - 1e-12:
             boundary = self._t0 + (self._k + 1) * step
@@ -262,6 +309,45 @@ class CarSimulator:
         return out
 
     # -- internals ------------------------------------------------------------------------
+    def _advance_ut(self, t: float) -> None:
+        """simulator.cc's RunIteration for every tick up to `t`: commands, Update, publication."""
+        car = self.car
+        f32 = np.float32
+        dt = f32(car.step)
+        timeout = car.command_timeout
+        loop = car.speed_loop
+        rate_limited = isinstance(loop, RateLimited)
+        while self._next_tick <= t + 1e-12:
+            tick = self._next_tick
+            while self._pending and self._pending[0][0] <= tick + TIME_EPS:
+                # spin_some: the subscription keeps one message, so the newest arrival wins
+                _, self._u, self._kappa = self._pending.popleft()
+                self._cmd_arrival = tick
+            if tick > self._cmd_arrival + timeout:
+                self._u = 0.0
+            desired = f32(max(-car.max_speed, min(car.max_speed, self._u)))
+            kappa = f32(max(-car.max_curvature, min(car.max_curvature, self._kappa)))
+            v = f32(self._v)
+            if rate_limited:
+                dv_max = dt * f32(loop.accel)
+                v = f32(v + f32(max(-dv_max, min(dv_max, desired - v))))
+            else:
+                v = f32(loop.propagate(float(v), float(desired), float(dt))[0])
+            dist = f32(v * dt)
+            self._v = float(v)
+            self._travel += float(dist)
+            self._x, self._y, self._theta = _ut_move(self._x, self._y, self._theta, kappa, dist)
+            odom_dist = dist if car.odometry.scale_error == 0.0 else f32(dist * f32(1.0 + car.odometry.scale_error))
+            self._ox, self._oy, self._otheta = _ut_move(self._ox, self._oy, self._otheta, kappa, odom_dist)
+            self._t = tick
+            self._k += 1
+            self._record()
+            if self._last_publication < tick - 1.0 / car.odom_rate:
+                self._sample_odometry()
+                self._last_publication = tick
+            wake = float(self._rng.uniform(0.0, car.tick_jitter)) if car.tick_jitter > 0.0 else 0.0
+            self._next_tick = self._t0 + self._phase + self._k * car.step + wake
+
     def _move(self, t: float, dt: float) -> None:
         if dt <= 0.0:
             return
@@ -307,9 +393,12 @@ class CarSimulator:
         if faults.speed_quantum > 0.0:
             speed = round(speed / faults.speed_quantum) * faults.speed_quantum
         delivery = now + self.car.latency.sensor
-        stamp = delivery
+        stamp = delivery if errors.stamp == "publication" else now
         if faults.stamp_jitter > 0.0:
             stamp += float(rng.uniform(-faults.stamp_jitter, faults.stamp_jitter))
+        if not self._bad_stamped and now >= faults.bad_stamp_time:
+            self._bad_stamped = True
+            stamp += faults.bad_stamp_offset
         msg = OdometryMsg((x, y), math.remainder(theta, math.tau), (speed, 0.0), self._kappa * self._v * scale, stamp)
         if self._lost(now, faults):
             return
@@ -332,6 +421,21 @@ class CarSimulator:
             self._burst_until = now + faults.burst_length
             return True
         return faults.drop_rate > 0.0 and bool(rng.random() < faults.drop_rate)
+
+
+def _ut_move(x: float, y: float, theta: float, kappa: np.float32, dist: np.float32) -> tuple[float, float, float]:
+    """One tick of simulator.cc's motion, in float32: straight below |curvature| 1e-3 1/m."""
+    f32 = np.float32
+    if abs(kappa) < f32(1e-3):
+        dx, dy, dtheta = dist, f32(0.0), f32(0.0)
+    else:
+        r = f32(1.0) / kappa
+        dtheta = f32(dist * kappa)
+        dx, dy = f32(r * f32(math.sin(dtheta))), f32(r * f32(1.0 - f32(math.cos(dtheta))))
+    c, s = f32(math.cos(theta)), f32(math.sin(theta))
+    new_x = f32(f32(x) + f32(c * dx - s * dy))
+    new_y = f32(f32(y) + f32(s * dx + c * dy))
+    return float(new_x), float(new_y), float(f32(math.remainder(float(f32(theta) + dtheta), math.tau)))
 
 
 def _along_arc(x: float, y: float, theta: float, kappa: float, ds: float) -> tuple[float, float, float]:

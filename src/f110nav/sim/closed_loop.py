@@ -16,9 +16,10 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from f110nav.core.limits import MotionLimits
+from f110nav.core.limits import MotionLimits, validate_control_rate
 from f110nav.core.navigation import Controller, DriveCommand, NavStatus
 from f110nav.core.profile import optimal_time
+from f110nav.errors import ConfigError, require_range
 from f110nav.sim.car import CarModel, CarSimulator, OdometryMsg
 
 #: Below this true speed [m/s] the car counts as at rest (0.1 mm/s).
@@ -115,6 +116,7 @@ def run_drive(
     warmup: float = 0.5,
     on_tick: Callable[[float, Controller], None] | None = None,
     observer: DriveObserver | None = None,
+    call_quantum: float = 0.0,
 ) -> DriveResult:
     """Drive `distance` [m] along `curvature` [1/m] with `controller` on `car`; measure it.
 
@@ -123,8 +125,13 @@ def run_drive(
     [s] how long the car stands with odometry flowing before the goal. `on_tick`
     is called before each control step (after odometry), e.g. to change the goal mid-drive;
     `observer` sees every odometry message, command, true pose and status (e.g. a recorder).
+    `call_quantum` [s]: the controller runs on a coarser clock, as under a gym that steps its
+    physics every `call_quantum` s: each call waits for the first multiple of it at or after
+    its due time (40 Hz on 10 ms: calls 30, 20, 30, 20 ms apart).
     """
+    check_command_timeout(control_rate, car)
     period = 1.0 / control_rate
+    quantum = require_range("call_quantum", call_quantum, low=0.0, high=period, unit="s")
     t_star = optimal_time(distance, limits)
     warmup_ticks = math.ceil((max(warmup, 0.0) + car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
     sim = CarSimulator(car, seed=seed, start_time=-warmup_ticks * period)
@@ -134,6 +141,8 @@ def run_drive(
     k = -warmup_ticks
     while True:
         now = k * period
+        if quantum > 0.0:
+            now = math.ceil(now / quantum - 1e-9) * quantum
         sim.advance_to(now)
         if k == 0:
             controller.set_goal(distance, curvature)
@@ -167,6 +176,18 @@ def run_drive(
             break
         k += 1
     return _measure(sim, trace, distance, curvature, limits, period, t_star, completed=done_at is not None)
+
+
+def check_command_timeout(control_rate: float, car: CarModel) -> None:
+    """Refuse a control period at or beyond the car's command timeout: every command would
+    expire before the next one arrives (the car stops and starts every period)."""
+    rate = validate_control_rate(control_rate)
+    if 1.0 / rate >= car.command_timeout:
+        allowed = (
+            f"above {1.0 / car.command_timeout:g} Hz: the car drops a command older than "
+            f"its command timeout of {car.command_timeout:g} s"
+        )
+        raise ConfigError("control_rate", allowed, control_rate)
 
 
 def _measure(

@@ -22,9 +22,9 @@ from f110nav.errors import ConfigError
 from f110nav.sim.car import CarModel, OdometryErrors, OdometryFaults
 
 _SECTIONS = {
-    "car": {"max_speed", "max_curvature", "command_timeout", "step", "odom_rate"},
+    "car": {"max_speed", "max_curvature", "command_timeout", "step", "odom_rate", "integration", "tick_jitter"},
     "latency": {"sensor", "actuation"},
-    "odometry": {"position_noise", "heading_noise", "speed_noise", "scale_error"},
+    "odometry": {"position_noise", "heading_noise", "speed_noise", "scale_error", "stamp"},
     "faults": set(OdometryFaults.__dataclass_fields__),
 }
 
@@ -90,6 +90,8 @@ def car_to_toml(car: CarModel, *, description: str = "") -> str:
         f"command_timeout = {car.command_timeout!r}",
         f"step = {car.step!r}",
         f"odom_rate = {car.odom_rate!r}",
+        f'integration = "{car.integration}"',
+        f"tick_jitter = {car.tick_jitter!r}",
         "",
         "[speed_loop]",
     ]
@@ -105,6 +107,7 @@ def car_to_toml(car: CarModel, *, description: str = "") -> str:
     ]
     for key in ("position_noise", "heading_noise", "speed_noise", "scale_error"):
         lines.append(f"{key} = {getattr(car.odometry, key)!r}")
+    lines.append(f'stamp = "{car.odometry.stamp}"')
     changed = {k: v for k, v in vars(car.faults).items() if v != getattr(OdometryFaults(), k)}
     if changed:
         lines += ["", "[faults]"] + [f"{k} = {_toml_float(v)}" for k, v in changed.items()]
