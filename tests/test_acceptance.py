@@ -48,7 +48,9 @@ def test_random_drives_stop_within_a_millimetre_in_near_minimum_time(
 ) -> None:
     limits, latency, distance, curvature, rate, loop, seed = scenario
     car = exact_ut().with_changes(speed_loop=loop, latency=latency)
-    nav = Navigation(limits=limits, latency=latency, control_rate=rate, speed_loop=car.controller_speed_loop())
+    nav = Navigation(
+        limits=limits, latency=latency, control_rate=rate, speed_loop=car.controller_speed_loop(), model_known=True
+    )
     result = run_drive(nav, car, distance=distance, curvature=curvature, limits=limits, control_rate=rate, seed=seed)
     assert acceptance_failures(result) == []
     assert "correct" not in result.control.phase  # the limit-cycle guard stays out of a known car's way

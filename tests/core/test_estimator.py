@@ -50,17 +50,31 @@ def test_stamp_clock_passes_an_irregular_stream_through() -> None:
 def test_estimator_rejects_an_outlier_and_reports_a_jump() -> None:
     history = CommandHistory(horizon=5.0)
     history.record(0.0, 1.0)
-    est = ArcEstimator(EstimatorConfig(regular_stamps=False), Ideal())
+    est = ArcEstimator(EstimatorConfig(regular_stamps=False), Ideal(), jump_threshold=0.3)
     for k in range(20):
         t = 0.025 * k
         assert est.update(t, 1.0 * t, 1.0, history) is Verdict.ACCEPTED
     assert est.update(0.5, 0.5 + 0.4, 1.0, history) is Verdict.OUTLIER  # a single wild value
     assert est.update(0.525, 0.525, 1.0, history) is Verdict.ACCEPTED
     assert est.update(0.55, 0.55 + 1.0, 1.0, history) is Verdict.OUTLIER
-    assert est.update(0.575, 0.575 + 1.0, 1.0, history) is Verdict.OUTLIER
-    assert est.update(0.6, 0.6 + 1.0, 1.0, history) is Verdict.JUMP  # three that agree: a jump
+    assert est.update(0.575, 0.575 + 1.0, 1.0, history) is Verdict.JUMP  # confirmed by the next: a jump
     assert est.jump_size == pytest.approx(1.0, abs=1e-3)
-    assert est.jump_position == pytest.approx(0.6, abs=1e-3)
+    assert est.jump_position == pytest.approx(0.575, abs=1e-3)
+
+
+def test_a_persistent_disagreement_below_the_jump_threshold_is_model_error_not_a_jump() -> None:
+    """The car runs 10 % faster than the model says: the offset grows message by message. That
+    is followed (after one rejected message), never re-anchored on."""
+    history = CommandHistory(horizon=50.0)
+    history.record(0.0, 1.0)
+    est = ArcEstimator(EstimatorConfig(regular_stamps=False), Ideal(), jump_threshold=0.3)
+    verdicts = []
+    for k in range(200):
+        t = 0.025 * k
+        verdicts.append(est.update(t, 1.1 * t, 1.1, history))
+    assert Verdict.JUMP not in verdicts
+    assert verdicts.count(Verdict.OUTLIER) <= 2
+    assert est.estimate().position == pytest.approx(1.1 * 0.025 * 199, abs=0.005)
 
 
 def test_estimator_beats_raw_odometry_on_a_noisy_car() -> None:

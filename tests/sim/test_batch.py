@@ -28,6 +28,7 @@ def single(spec: DriveSpec, rate: float) -> dict[str, float]:
         speed_loop=spec.assumed_loop,
         estimator=None,
         odometry_scale=spec.assumed_scale,
+        adapt=False,
     )
     result = run_drive(nav, spec.car, distance=spec.distance, limits=spec.limits, control_rate=rate, seed=spec.seed)
     return outcome_of(result)

@@ -58,9 +58,16 @@ class BatchPlan:
         at_cap = np.copysign(cap, v0)
         return np.where(over, at_cap, lo), np.where(over, at_cap, hi)
 
-    def target_speed(self, remaining: Array, v0: Array, snap: Array) -> Array:
-        """Period-end speeds [m/s] reaching `remaining` [m] in minimum time (see StepPlan)."""
+    def target_speed(self, remaining: Array, v0: Array, snap: Array, previous: Array | None = None) -> Array:
+        """Period-end speeds [m/s] reaching `remaining` [m] in minimum time (see StepPlan);
+        `previous`: last period's targets (nan: none), which bound this period's as there."""
         lo, hi = self.reachable(v0)
+        if previous is not None:
+            known = ~np.isnan(previous)
+            lo_prev, hi_prev = self.reachable(np.where(known, previous, 0.0))
+            agree = known & (np.maximum(lo, lo_prev) <= np.minimum(hi, hi_prev))
+            lo = np.where(agree, np.maximum(lo, lo_prev), lo)
+            hi = np.where(agree, np.minimum(hi, hi_prev), hi)
         stop_now = (lo <= 0.0) & (hi >= 0.0)  # can stop within this period: does that land on the goal?
         can = np.flatnonzero(stop_now)
         if can.size:

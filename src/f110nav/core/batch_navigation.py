@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from f110nav.core.batch_law import BatchPlan
 from f110nav.core.control_law import StepPlan
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
-from f110nav.core.navigation import _FOREVER_S, LATENCY_DOUBT, LIMIT_CYCLE_REVERSALS, open_loop_move
+from f110nav.core.navigation import _FOREVER_S, _REST_SAMPLES, LATENCY_DOUBT, LIMIT_CYCLE_REVERSALS, open_loop_move
 from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.core.vector_loop import Array, VectorLoop
@@ -29,6 +29,23 @@ from f110nav.errors import ConfigError
 
 #: Numeric codes of the phases a batch reports (a subset of `navigation.Phase`).
 BatchPhase = IntEnum("BatchPhase", "IDLE NO_ODOMETRY STALE DRIVE SETTLE DONE CORRECT")
+
+
+def _rest_confirms(rest: Array, goal: Array, tolerance: float) -> NDArray[np.bool_]:
+    """`navigation.rest_confirms` over arrays of the running sums (one column per car)."""
+    n, st, stt, ss, sss, sts = rest
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = ss / n
+        spread = np.sqrt(np.maximum(sss - n * mean * mean, 0.0) / (n - 1.0)) * (1.0 + 2.0 / np.sqrt(n))
+        error = spread / np.sqrt(n)
+        sxx = stt - st * st / n
+        slope = (sts - st * ss / n) / sxx
+        span = 2.0 * np.sqrt(3.0 * sxx / n)
+        still = np.where(sxx > 0.0, np.abs(slope) * span <= 0.25 * tolerance + 2.0 * error, True)
+    ok: NDArray[np.bool_] = (
+        (n >= _REST_SAMPLES) & (error <= 0.5 * tolerance) & (np.abs(goal - mean) <= tolerance) & still
+    )
+    return ok
 
 
 class BatchNavigation:
@@ -85,8 +102,13 @@ class BatchNavigation:
         self.done = np.zeros(n, dtype=bool)
         self.phase = np.full(n, BatchPhase.IDLE, dtype=np.int8)
         self.predicted = np.zeros(n)  # m at effect time of the last command
+        self.target = np.full(n, np.nan)  # m/s, the law's target of the last period (nan: held, not driven)
         # The limit-cycle guard, as in `Navigation`: reversals of the command per goal, and the
         # open-loop move under way for the (rare) cars whose guard engaged.
+        # The rest window, as in `Navigation`: running sums of the odometry at rest since the car
+        # came to rest (n, St, Stt, Ss, Sss, Sts; t from the first sample, kept in rest_t0).
+        self.rest = np.zeros((6, n))
+        self.rest_t0 = np.full(n, np.nan)
         self.reversals = np.zeros(n, dtype=np.int32)
         self.last_sign = np.zeros(n, dtype=np.int8)
         self.guard = np.zeros(n, dtype=bool)
@@ -100,7 +122,9 @@ class BatchNavigation:
         """The controllers of the cars at `idx` (drop finished cars from a batch)."""
         new = object.__new__(BatchNavigation)
         for name, value in vars(self).items():
-            setattr(new, name, value[idx] if isinstance(value, np.ndarray) else value)
+            if name != "rest":
+                setattr(new, name, value[idx] if isinstance(value, np.ndarray) else value)
+        new.rest = self.rest[:, idx]
         new.loop = self.loop.take(idx)
         new.plan = self.plan.take(idx)
         new.size = len(idx)
@@ -112,6 +136,8 @@ class BatchNavigation:
         self.goal = np.asarray(distance, dtype=float).copy()
         self.origin = self.odom_position.copy()  # nan where none yet: the first one anchors
         self.done[:] = False
+        self.rest[:] = 0.0
+        self.rest_t0[:] = np.nan
         self.reversals[:], self.last_sign[:], self.guard[:] = 0, 0, False
         for moves in self.playback:
             moves.clear()
@@ -123,6 +149,20 @@ class BatchNavigation:
         self.odom_stamp[idx] = stamp
         unanchored = idx[np.isnan(self.origin[idx]) & ~np.isnan(self.goal[idx])]
         self.origin[unanchored] = self.odom_position[unanchored]
+        # The rest window (see `Navigation._watch_rest`): odometry taken while nothing drives.
+        measured_at = self.odom_stamp[idx] - self.sensor[idx]
+        resting = (np.abs(self.odom_speed[idx] / self.scale[idx]) <= self.rest_speed) & self._all_zero_since(
+            measured_at, idx
+        )
+        still, moving = idx[resting], idx[~resting]
+        self.rest[:, moving] = 0.0
+        self.rest_t0[moving] = np.nan
+        fresh = still[np.isnan(self.rest_t0[still])]
+        self.rest_t0[fresh] = measured_at[resting][np.isnan(self.rest_t0[still])]
+        t = self.odom_stamp[still] - self.sensor[still] - self.rest_t0[still]
+        s = (self.odom_position[still] - self.origin[still]) / self.scale[still]
+        s = np.where(np.isnan(s), 0.0, s)
+        self.rest[:, still] += np.stack([np.ones_like(t), t, t * t, s, s * s, t * s])
 
     # -- the control step -----------------------------------------------------------------------
     def run(self, now: float) -> Array:
@@ -134,6 +174,7 @@ class BatchNavigation:
         no_goal = np.isnan(self.goal)
         self.phase[:] = np.where(~has, BatchPhase.NO_ODOMETRY, np.where(stale, BatchPhase.STALE, BatchPhase.IDLE))
         idx = np.flatnonzero(has & ~stale & ~no_goal)
+        self.target[:] = np.where(np.isin(np.arange(n), idx), self.target, np.nan)
         if idx.size:
             velocity[idx] = self._control(idx, now)
         self._record(now, velocity)
@@ -153,19 +194,20 @@ class BatchNavigation:
         done = sub.done & ~(np.abs(measured_error) > self.rearm_distance)
         at_rest = (np.abs(measured_speed) <= self.rest_speed) & zero_since
         guard = sub.guard
-        if guard.any():  # rest despite a wrong dead time, judged where a slow loop rolls to
+        if guard.any():  # rest despite a wrong dead time
             doubt = measured_at - LATENCY_DOUBT * (sub.sensor + sub.actuation)
             at_rest &= ~guard | sub._all_zero_since(doubt)
-            roll = sub.loop.propagate(measured_speed, np.zeros(idx.size), np.full(idx.size, _FOREVER_S))[1]
-            measured_error = np.where(guard, measured_error - roll, measured_error)
-        done |= at_rest & (np.abs(measured_error) <= self.tolerance)
+        roll = sub.loop.propagate(speed, np.zeros(idx.size), np.full(idx.size, _FOREVER_S))[1]
+        settled = (np.abs(roll) <= 0.01 * self.tolerance) | (speed == 0.0)
+        done |= settled & _rest_confirms(sub.rest, goal, self.tolerance)
         stopped = (np.abs(speed) <= self.rest_speed) & zero_since
         settle = ~done & ~guard & (np.abs(to_go) <= self.tolerance) & (stopped | sub._quiet(speed))
         velocity = np.zeros(idx.size)
         drive = np.flatnonzero(~done & ~settle & ~guard)
         if drive.size:
             plan = sub.plan if drive.size == idx.size else sub.plan.take(drive)
-            target = plan.target_speed(to_go[drive], speed[drive], np.full(drive.size, 0.1 * self.tolerance))
+            previous = sub.target[drive]
+            target = plan.target_speed(to_go[drive], speed[drive], np.full(drive.size, 0.1 * self.tolerance), previous)
             command = plan.loop.command_for(speed[drive], target, plan.period)
             velocity[drive] = np.where(np.isfinite(command), command, 0.0)
             self._watch_for_limit_cycle(idx[drive], velocity[drive])
@@ -175,7 +217,7 @@ class BatchNavigation:
             if done[i]:
                 moves.clear()
                 continue
-            if not moves and at_rest[i]:
+            if not moves and at_rest[i] and sub.rest[0, i] >= _REST_SAMPLES:
                 limits, loop = sub.model[i]
                 car_plan = StepPlan.build(limits, loop, self.period)
                 moves.extend(open_loop_move(car_plan, self.tolerance, float(to_go[i]), float(speed[i])))
@@ -183,8 +225,12 @@ class BatchNavigation:
                 velocity[i], phase[i] = moves.pop(0), BatchPhase.CORRECT
             else:
                 phase[i] = BatchPhase.SETTLE
+        targets = np.full(idx.size, np.nan)
+        if drive.size:
+            targets[drive] = target
         self.done[idx] = done
         self.predicted[idx] = position
+        self.target[idx] = targets
         self.phase[idx] = phase
         return velocity
 
@@ -215,11 +261,13 @@ class BatchNavigation:
         v_end, ds = self.loop.propagate(v, u, np.where(rest, until - t, 0.0))
         return np.where(rest, s + ds, s), np.where(rest, v_end, v)
 
-    def _all_zero_since(self, time: Array) -> NDArray[np.bool_]:
-        """Is every command from the one in effect at `time` [s] on zero (per car)?"""
-        zero = np.ones(self.size, dtype=bool)
+    def _all_zero_since(self, time: Array, idx: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
+        """Is every command from the one in effect at `time` [s] on zero (per car, or per car at `idx`)?"""
+        zero = np.ones(self.size if idx is None else idx.size, dtype=bool)
         for j in range(max(self._count - self.slots, 0), self._count):
             effect, sent = self._effect[:, j % self.slots], self._sent[:, j % self.slots]
+            if idx is not None:
+                effect, sent = effect[idx], sent[idx]
             zero = np.where(effect <= time + TIME_EPS, sent == 0.0, zero & (sent == 0.0))
         return zero
 

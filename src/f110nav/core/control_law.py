@@ -38,6 +38,7 @@ class StepPlan:
 
     @classmethod
     def build(cls, limits: MotionLimits, loop: SpeedLoop, period: float) -> StepPlan:
+        loop = loop.for_planning()
         reach = loop.max_change(period)
         up = min(limits.max_accel * period, reach)
         down = min(limits.max_decel * period, reach)
@@ -55,43 +56,69 @@ class StepPlan:
         total += n * self.full_step_excess + self.loop.braking_excess(r, self.period)
         return math.copysign(total, speed)
 
-    def period_distance(self, v0: float, v1: float) -> float:
-        """Distance [m] of one period whose speed goes from v0 to v1 under the speed loop."""
-        u = self.loop.command_for(v0, v1, self.period)
-        return self.loop.propagate(v0, u, self.period)[1]
+    def period_distance(self, v0: float, v1: float, hold: float | None = None) -> float:
+        """Distance [m] of one period (or `hold` [s]) whose speed goes from v0 to v1 under the loop."""
+        dt = self.period if hold is None else hold
+        u = self.loop.command_for(v0, v1, dt)
+        return self.loop.propagate(v0, u, dt)[1]
 
-    def reachable(self, v0: float) -> tuple[float, float]:
-        """Lowest and highest period-end speeds [m/s] allowed from v0.
+    def reachable(self, v0: float, hold: float | None = None) -> tuple[float, float]:
+        """Lowest and highest speeds [m/s] allowed after `hold` [s] (default: one period) from v0.
 
         The speed limit is a hard cap: a car found above it (pushed, or the limit lowered) is
         commanded back to it at once rather than braked gently from above it.
         """
         cap = self.max_speed
-        hi = min(_rise(v0, self.up, self.down), cap)
-        lo = max(-_rise(-v0, self.up, self.down), -cap)
+        up, down = self.up, self.down
+        if hold is not None and hold != self.period:
+            reach = self.loop.max_change(hold)
+            up = min(self.up * hold / self.period, reach)
+            down = min(self.down * hold / self.period, reach)
+        hi = min(_rise(v0, up, down), cap)
+        lo = max(-_rise(-v0, up, down), -cap)
         if lo > hi:  # over the limit: both ends at the cap on the side the car is on
             lo = hi = math.copysign(cap, v0)
         return lo, hi
 
-    def stop_position(self, v0: float, v1: float) -> float:
-        """Where the car stops [m from now] if this period ends at v1 and then brakes hard."""
-        return self.period_distance(v0, v1) + self.braking_displacement(v1)
+    def stop_position(self, v0: float, v1: float, hold: float | None = None) -> float:
+        """Where the car stops [m from now] if this period (`hold` [s] long) ends at v1 and then
+        brakes hard, a period at a time."""
+        return self.period_distance(v0, v1, hold) + self.braking_displacement(v1)
 
-    def target_speed(self, remaining: float, v0: float, *, snap: float = 0.0) -> float:
-        """Period-end speed [m/s] that reaches `remaining` [m] in minimum time from speed v0.
+    def target_speed(
+        self,
+        remaining: float,
+        v0: float,
+        *,
+        snap: float = 0.0,
+        hold: float | None = None,
+        previous: float | None = None,
+    ) -> float:
+        """Speed [m/s] at the end of this command's hold (`hold` [s], default one period) that
+        reaches `remaining` [m] in minimum time from speed v0.
 
         `snap` [m]: if stopping within this period lands within snap of the goal, stop (exact 0).
+        `previous` [m/s]: the target of the period before. The targets themselves then change
+        by no more than the limits allow, so a prediction that is a little off (the car's speed
+        is known only through odometry and a model) cannot turn into a step beyond them; if the
+        two disagree by more than a period's change, the prediction wins.
         """
-        lo, hi = self.reachable(v0)
-        if lo <= 0.0 <= hi and abs(self.stop_position(v0, 0.0) - remaining) <= snap:
+        if hold is not None and abs(hold - self.period) <= 1e-12:
+            hold = None
+        lo, hi = self.reachable(v0, hold)
+        if previous is not None:
+            lo_prev, hi_prev = self.reachable(previous, hold)
+            if max(lo, lo_prev) <= min(hi, hi_prev):
+                lo, hi = max(lo, lo_prev), min(hi, hi_prev)
+        if lo <= 0.0 <= hi and abs(self.stop_position(v0, 0.0, hold) - remaining) <= snap:
             return 0.0
-        if self.stop_position(v0, hi) <= remaining:
+        if self.stop_position(v0, hi, hold) <= remaining:
             return hi
-        if self.stop_position(v0, lo) >= remaining:
+        if self.stop_position(v0, lo, hold) >= remaining:
             return lo
         for _ in range(_ROOT_STEPS):
             mid = 0.5 * (lo + hi)
-            if self.stop_position(v0, mid) <= remaining:
+            if self.stop_position(v0, mid, hold) <= remaining:
                 lo = mid
             else:
                 hi = mid

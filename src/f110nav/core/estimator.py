@@ -10,12 +10,17 @@ Robustness, all without I/O:
 - missing messages: the prediction simply runs longer (the controller's timeout still applies);
 - irregular rates and stamp jitter: the prediction uses each message's own time, and jitter is
   position noise of |v| * jitter, added to the measurement noise;
-- outliers: a position innovation beyond the gate is rejected;
+- outliers: one position innovation beyond the gate is rejected;
+- model error: a disagreement that persists (the next message is beyond the gate too) is the
+  model's fault, not the odometry's: the estimate is pulled to the measurements and the process
+  noise grows with the recent normalized innovations, so the filter trusts odometry while the
+  model is off (and Navigation's learner fixes the model);
 - model bias: when the car comes to rest under zero commands, the position prior is forgotten
   and the estimate becomes the average of the measurements at rest;
-- jumps and resets: consecutive rejected messages that agree with *each other* mean the
-  odometry frame moved; the estimator reports a jump, and Navigation re-anchors its arc so that
-  progress stays continuous (no lurch).
+- jumps and resets: only an offset that no plausible motion explains (beyond `jump_threshold`,
+  about max speed x dead time), confirmed by the next message, means the odometry frame moved;
+  the estimator reports a jump, and Navigation re-anchors its arc so that progress stays
+  continuous (no lurch).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
 
+from f110nav.core.odometry_noise import OdometryNoise
 from f110nav.core.prediction import CommandHistory, predict
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.errors import ConfigError, validate_fields
@@ -35,7 +41,10 @@ class EstimatorConfig:
     """Noise the estimator assumes (what a car profile's [odometry] section says).
 
     position_noise [m]: std of odometry position; speed_noise: relative std of odometry speed,
-    plus speed_noise_floor [m/s]; stamp_jitter [s]: std of stamp error; process_noise
+    plus speed_noise_floor [m/s]; stamp_jitter [s]: std of stamp error. These three are what
+    the filter assumes until the odometry shows its own: the position noise and speed floor
+    are measured whenever the car stands, the stamp jitter from the stamps themselves (see
+    `StampClock`), so clean odometry is trusted as clean and noisy odometry as noisy; process_noise
     [m/s per sqrt(s)]: how fast the model's speed may drift from the truth (unmodelled
     dynamics); gate: innovations beyond this many standard deviations are outliers, and never
     below min_gate [m].
@@ -65,6 +74,11 @@ class EstimatorConfig:
             raise ConfigError("estimator.regular_stamps", "true or false", self.regular_stamps)
 
 
+def odometry_noise(config: EstimatorConfig) -> OdometryNoise:
+    """The noise tracker with `config`'s values as its priors."""
+    return OdometryNoise(config.position_noise, config.speed_noise, config.speed_noise_floor)
+
+
 class StampClock:
     """Recover a steady sampling clock from jittered stamps.
 
@@ -79,7 +93,21 @@ class StampClock:
     def __init__(self, *, window: int = 400, warmup: int = 8) -> None:
         self._window = window
         self._warmup = warmup
+        self._residual_sq = 0.0  # running mean of squared fit residuals [s^2]
+        self._interval_sq = 0.0  # running mean of squared interval deviations from the period [s^2]
+        self._last: tuple[int, float] | None = None
         self._reset(None)
+
+    @property
+    def regular(self) -> bool:
+        """Do the stamps look like jitter on a steady clock (so smoothing helps)?
+
+        Jitter on a steady clock leaves fit residuals of about half the variance of the
+        interval deviations; exact stamps on an irregular clock (a 5 ms loop publishing every
+        5th or 6th tick) wander from any steady fit like a random walk, and smoothing them
+        would invent errors of milliseconds.
+        """
+        return self._interval_sq > 0.0 and self._residual_sq <= 0.75 * self._interval_sq
 
     def _reset(self, stamp: float | None) -> None:
         self._origin = 0.0 if stamp is None else stamp  # s, stamps are kept relative to it
@@ -90,9 +118,17 @@ class StampClock:
             self._add(0, 0.0)
 
     @property
+    def jitter(self) -> float | None:
+        """Std [s] of the stamps' error as measured (None until the fit has warmed up): the
+        fit residuals when the clock is steady, ~0 when the stamps are exact but irregular."""
+        if self._fit is None or self._interval_sq <= 0.0:
+            return None
+        return math.sqrt(self._residual_sq) if self.regular else 0.0
+
+    @property
     def residual_factor(self) -> float:
         """How much of the stamps' jitter is left in the smoothed times (1: all of it)."""
-        if self._fit is None:
+        if self._fit is None or not self.regular:
             return 1.0
         return min(1.0, 2.0 / math.sqrt(len(self._points)))
 
@@ -127,7 +163,14 @@ class StampClock:
             self._reset(stamp)
             return stamp
         self._fit = ((st - b * sn) / count, b)
-        return self._origin + self._fit[0] + b * index
+        smoothed = self._origin + self._fit[0] + b * index
+        previous, self._last = self._last, (index, t)
+        if previous is not None and index > previous[0]:
+            deviation = (t - previous[1]) / (index - previous[0]) - b
+            self._interval_sq += (deviation * deviation - self._interval_sq) / 32.0
+            residual = stamp - smoothed
+            self._residual_sq += (residual * residual - self._residual_sq) / 32.0
+        return smoothed if self.regular else stamp
 
     def _add(self, index: int, t: float) -> None:
         self._points.append((index, t))
@@ -143,8 +186,12 @@ class StampClock:
 
 #: Below this predicted speed [m/s], under zero commands, the car is at rest.
 _RESTING_SPEED = 1e-3
-#: Consecutive outliers with one offset that make a jump (the first ones are rejected).
-_JUMP_MESSAGES = 3
+#: Consecutive messages beyond the jump threshold, with one offset, that make a jump.
+_JUMP_MESSAGES = 2
+#: The process noise grows up to this factor while the model disagrees with odometry.
+_MAX_NOISE_BOOST = 400.0
+#: Floor of the measured stamp jitter [s].
+_MIN_JITTER = 2e-4
 #: Process noise [m/s per sqrt(s)] while the car follows commands we did not send.
 _UNKNOWN_INPUT_NOISE = 3.0
 #: Position std [m] assumed when the car comes to rest (the prior is forgotten).
@@ -171,9 +218,20 @@ class Estimate:
 class ArcEstimator:
     """Kalman filter over (position along the arc, speed), predicting through the commands."""
 
-    def __init__(self, config: EstimatorConfig, loop: SpeedLoop) -> None:
+    def __init__(
+        self,
+        config: EstimatorConfig,
+        loop: SpeedLoop,
+        *,
+        jump_threshold: float = 0.5,
+        noise: OdometryNoise | None = None,
+    ) -> None:
         self.config = config
         self._loop = loop
+        self.noise = noise if noise is not None else odometry_noise(config)
+        self.jump_threshold = jump_threshold  # m: innovations no plausible motion explains
+        self._boost = 1.0  # process noise factor, from the recent normalized innovations
+        self._disagree = 0  # consecutive messages beyond the gate (but below a jump)
         self._t: float | None = None
         self._s = 0.0
         self._v = 0.0
@@ -202,6 +260,13 @@ class ArcEstimator:
         """Move the position coordinate by `offset` [m] (a new arc reference)."""
         self._s += offset
 
+    def retime(self, shift: float, loop: SpeedLoop) -> None:
+        """The model changed (a learned dead time moved measurements `shift` [s] later against
+        the commands, or a learned loop): carry the estimate over to it."""
+        self._loop = loop
+        if self._t is not None:
+            self._t += shift
+
     def smooth_time(self, time: float) -> float:
         """The measurement time [s] to use for a message whose stamp gives `time` [s]."""
         return time if self._clock is None else self._clock.correct(time)
@@ -223,33 +288,50 @@ class ArcEstimator:
             self._pss, self._psv = max(self._pss, _FORGET_STD**2), 0.0
         self._resting = resting
         innovation = position - s_pred
-        gate = max(cfg.gate * math.sqrt(self._pss + r_ss), cfg.min_gate)
-        if abs(innovation) > gate:
+        spread = math.sqrt(self._pss + r_ss)
+        gate = max(cfg.gate * spread, cfg.min_gate)
+        if abs(innovation) > max(self.jump_threshold, gate):
             pending = self._pending
             if pending and abs(innovation - sum(pending) / len(pending)) > gate:
                 pending = []  # not the same offset: a new outlier
             self._pending = [*pending, innovation]
             if len(self._pending) >= _JUMP_MESSAGES:
-                # Rejected messages agree with each other: the frame moved, not the car. Their
-                # mean offset is the jump (averaging the noise of a single message out).
+                # Messages beyond any plausible motion agree with each other: the frame moved,
+                # not the car. Their mean offset is the jump (averaging one message's noise out).
                 self.jump_size = sum(self._pending) / len(self._pending)
                 self.jump_position = position - self.jump_size
                 self._pending = []
+                self._disagree = 0
                 return Verdict.JUMP
             return Verdict.OUTLIER
         self._pending = []
+        if abs(innovation) > gate:
+            self._disagree += 1
+            if self._disagree < 2:
+                return Verdict.OUTLIER  # one message off: an outlier until the next one agrees
+            # The disagreement persists: the model is off, not the odometry. Forget the prior
+            # position (and most of the speed) so the estimate follows the measurements.
+            self._pss = max(self._pss, innovation * innovation)
+            self._pvv = max(self._pvv, (speed - v_pred) ** 2, (innovation / max(time - previous, 1e-3)) ** 2)
+            self._psv = 0.0
+        else:
+            self._disagree = 0
+        s_total = self._pss + r_ss
+        nis = innovation * innovation / s_total
+        self._boost = min(max(self._boost + (nis - self._boost) / 8.0, 1.0), _MAX_NOISE_BOOST)
         self._correct(position - s_pred, speed - v_pred, r_ss, r_vv)
         return Verdict.ACCEPTED
 
     # -- internals ------------------------------------------------------------------------
     def _measurement_noise(self, speed: float) -> tuple[float, float]:
-        cfg = self.config
-        jitter = cfg.stamp_jitter
+        jitter = self.config.stamp_jitter
         if self._clock is not None:
+            measured = self._clock.jitter
+            if measured is not None:
+                jitter = max(measured, _MIN_JITTER)
             jitter *= self._clock.residual_factor  # what is left of it after smoothing
-        r_ss = cfg.position_noise**2 + (abs(speed) * jitter) ** 2
-        r_vv = (cfg.speed_noise * abs(speed)) ** 2 + cfg.speed_noise_floor**2
-        return r_ss, r_vv
+        r_ss = self.noise.position_var + (abs(speed) * jitter) ** 2
+        return r_ss, self.noise.speed_var(speed)
 
     def _predict_to(self, time: float, history: CommandHistory) -> tuple[float, float]:
         """Propagate mean and covariance from the last estimate to `time` (in place)."""
@@ -269,7 +351,7 @@ class ArcEstimator:
         # model is exact, so averaging many measurements there is right.
         change = abs(v1 - v0) / max(dt, 1e-3)  # m/s^2 over the interval
         activity = min(1.0, 0.02 + change / 4.0 + abs(v1) / 4.0)
-        q = self.config.process_noise**2 * activity
+        q = self.config.process_noise**2 * activity * self._boost
         if not history.known_at(self._t):
             # Someone else is driving (no command of ours in effect): the model only guesses
             # that the speed holds, so the measurements must lead.

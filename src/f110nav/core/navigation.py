@@ -6,8 +6,10 @@ object runs deterministically in the simulator, on ROS and on replayed logs.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
+import statistics
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -16,10 +18,11 @@ from typing import Protocol
 
 from f110nav.core.arc import ArcTracker
 from f110nav.core.control_law import StepPlan
-from f110nav.core.estimator import ArcEstimator, EstimatorConfig, Verdict
+from f110nav.core.estimator import ArcEstimator, EstimatorConfig, Verdict, odometry_noise
+from f110nav.core.learning import CarLearner, LearnedModel
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
 from f110nav.core.prediction import CommandHistory, predict
-from f110nav.core.speed_loop import RateLimited, SpeedLoop
+from f110nav.core.speed_loop import RateLimited, Scaled, SpeedLoop
 from f110nav.errors import ConfigError, require_number, require_range
 
 log = logging.getLogger("f110nav.navigation")
@@ -36,6 +39,13 @@ LATENCY_DOUBT = 0.3
 #: Longest open-loop correction [s of commands].
 _LONGEST_MOVE_S = 60.0
 _DEFAULT_ESTIMATOR = EstimatorConfig()
+#: The noise raw-odometry Navigation assumes until it has measured the odometry at rest.
+_RAW_NOISE = EstimatorConfig(position_noise=0.0005, speed_noise=0.005)
+#: Messages refused as out of order, in order among themselves, that outvote the newest stamp.
+_OUTVOTE = 3
+#: Odometry samples at rest needed (at least) and kept (at most) to confirm the stop.
+_REST_SAMPLES = 4
+_REST_WINDOW = 40
 
 
 class Phase(StrEnum):
@@ -75,6 +85,9 @@ class NavStatus:
     target_speed: float  # m/s, planned speed at the end of this period
     done: bool
     rejected_odometry: int  # messages refused so far
+    odometry_position: float = 0.0  # m along the arc as raw odometry says (scale-corrected, never re-anchored)
+    jumps: int = 0  # odometry jumps absorbed (re-anchorings) so far
+    learned: LearnedModel | None = None  # what has been learned of the car (adapt=True)
 
 
 @dataclass(frozen=True)
@@ -98,11 +111,22 @@ class Navigation:
     """Drive a commanded distance along a constant-curvature arc in minimum time, and stop there.
 
     limits: motion limits; latency: sensor and actuation dead times; control_rate [Hz]: how
-    often `run` is called. speed_loop: how the car's speed follows a command (default: the UT
-    AUTOmata simulator, rate-limited at 9 m/s^2). tolerance [m]: stop error below which the
-    controller is done. odom_timeout [s]: odometry older than this makes it command 0.
+    often `run` is called (nominally: the actual hold of a command is measured from the calls).
+    speed_loop: how the car's speed follows a command (default: the UT AUTOmata simulator,
+    rate-limited at 9 m/s^2). tolerance [m]: stop error below which the controller is done.
+    odom_timeout [s]: odometry older than this (by stamp, or by arrival) makes it command 0.
     rest_speed [m/s]: speeds below this count as standing still. rearm_distance [m]: once done,
     a displacement beyond this (the car was pushed) re-engages the controller.
+
+    adapt: learn the car's dead time and speed loop while driving (`learned`), and use them
+    once they explain the car clearly better than what it was told; the learning persists
+    across goals. model_known: the speed loop given is certain (identified, or the simulator's
+    own): command with its full lead from the first period. Otherwise, until the loop is
+    learned, commands assume the car may be faster than told, so a wrong model cannot push it
+    past its limits. command_timeout [s]: the car's (a command older than this counts as 0);
+    when given, a control period that long is refused, and call gaps that long are warned
+    about. max_stamp_lead [s]: odometry stamped further ahead of the controller's clock than
+    this is refused.
     """
 
     def __init__(
@@ -118,6 +142,10 @@ class Navigation:
         odom_timeout: float = 0.25,
         rest_speed: float = 0.01,
         rearm_distance: float = 0.02,
+        adapt: bool = True,
+        model_known: bool = False,
+        command_timeout: float | None = None,
+        max_stamp_lead: float = 0.1,
     ) -> None:
         if not isinstance(limits, MotionLimits):
             raise ConfigError("limits", "a MotionLimits", limits)
@@ -129,6 +157,9 @@ class Navigation:
             raise ConfigError("speed_loop", "a SpeedLoop (Ideal, RateLimited or FirstOrder)", loop)
         if estimator is not None and not isinstance(estimator, EstimatorConfig):
             raise ConfigError("estimator", "an EstimatorConfig or None (raw odometry)", estimator)
+        for name, flag in (("adapt", adapt), ("model_known", model_known)):
+            if not isinstance(flag, bool):
+                raise ConfigError(name, "true or false", flag)
         self.limits = limits
         self.latency = latency
         self.control_rate = validate_control_rate(control_rate)
@@ -140,14 +171,48 @@ class Navigation:
         self.rearm_distance = require_range(
             "rearm_distance", rearm_distance, low=self.tolerance, high=math.inf, unit="m"
         )
+        self.max_stamp_lead = require_range("max_stamp_lead", max_stamp_lead, low=0.0, high=10.0, unit="s")
         self.period = 1.0 / self.control_rate
+        self.command_timeout = None
+        if command_timeout is not None:
+            self.command_timeout = require_range(
+                "command_timeout", command_timeout, low=0.0, high=10.0, low_open=True, unit="s"
+            )
+            if self.period >= self.command_timeout:
+                allowed = (
+                    f"above {1.0 / self.command_timeout:g} Hz: a period of {self.period:g} s outlasts the car's "
+                    f"command timeout of {self.command_timeout:g} s"
+                )
+                raise ConfigError("control_rate", allowed, control_rate)
+        self.adapt = adapt
+        self.model_known = model_known
+        self._loop = loop  # the model predicted and planned with: told, or learned
         self._plan = StepPlan.build(limits, loop, self.period)
-        self._history = CommandHistory(horizon=0.5 + latency.total + self.odom_timeout)
-        self._estimator = None if estimator is None else ArcEstimator(estimator, loop)
+        # Raw odometry is taken at face value; its noise still weighs the learner's evidence.
+        self._noise = odometry_noise(estimator if estimator is not None else _RAW_NOISE)
+        self._learner = CarLearner(loop, latency, self.period, noise=self._noise) if adapt else None
+        self._offset = 0.0  # s: learned dead time beyond the told one, in use
+        doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
+        self._history = CommandHistory(horizon=1.0 + latency.total + doubt + self.odom_timeout)
+        # A jump is an offset no plausible motion explains: the car at full speed for the
+        # dead time it may have beyond the model, plus two periods.
+        self._jump_threshold = limits.max_speed * (doubt + self.period) + 0.05
+        self._estimator_config = estimator
+        self._estimator = self._new_estimator()
         self._odom: _Odometry | None = None  # newest message used (accepted)
-        self._last_stamp = -math.inf  # newest stamp received, for duplicate / order checks
+        self._last_stamp = -math.inf  # newest stamp accepted, for duplicate / order checks
+        self._refused: list[float] = []  # stamps refused as out of order since the last accepted one
+        self._future_warned = False
+        self._clock = -math.inf  # s, the newest `run` time
+        self._calls: deque[float] = deque(maxlen=9)  # recent `run` times, for the hold time
+        self._fresh_at = -math.inf  # s, controller time the newest accepted odometry arrived
+        self._arrived = False  # accepted odometry since the last `run`
+        self._gap_warned = False
         self._tracker: ArcTracker | None = None
+        self._raw_tracker: ArcTracker | None = None  # never re-anchored: what odometry says
         self._measured = 0.0  # m along the arc at the newest accepted odometry
+        self._raw = 0.0  # m, the same on the un-re-anchored arc, scale-corrected
+        self._rest = _RestWindow()
         self._goal: float | None = None  # m along the arc, in the tracker's coordinate
         self._distance = 0.0  # m, the goal as the user gave it
         self._curvature = 0.0
@@ -161,13 +226,19 @@ class Navigation:
         self._playback: deque[float] = deque()  # commands of the open-loop move under way
         self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
 
+    def _new_estimator(self) -> ArcEstimator | None:
+        config = self._estimator_config
+        if config is None:
+            return None
+        return ArcEstimator(config, self._loop, jump_threshold=self._jump_threshold, noise=self._noise)
+
     # -- inputs ---------------------------------------------------------------------------
     def set_goal(self, distance: float, curvature: float = 0.0) -> None:
         """Drive `distance` [m] (signed; < 0 backwards) along an arc of `curvature` [1/m].
 
         Travel is measured from the newest odometry pose (or the first one, if none arrived
         yet) — with the estimator, from its estimate of where the car was then. Calling it
-        while driving replaces the goal (a carrot).
+        while driving replaces the goal (a carrot). What was learned of the car is kept.
         """
         goal, kappa = validate_goal(distance, curvature, self.limits)
         self._distance = goal
@@ -176,14 +247,19 @@ class Navigation:
         self._goal = goal
         self._reversals, self._last_sign, self._cycle_guard = 0, 0, False
         self._playback.clear()
+        self._rest.clear()
+        self._noise.moving()  # the position coordinate restarts: no difference may span it
         odom = self._odom
         if odom is None:
-            self._tracker = None
+            self._tracker = self._raw_tracker = None
             return
         # New arc through the newest pose; the estimate moves along with the coordinate.
         offset = -self._measured
         self._tracker = ArcTracker(odom.x, odom.y, odom.theta, kappa)
-        self._measured = 0.0
+        self._raw_tracker = ArcTracker(odom.x, odom.y, odom.theta, kappa)
+        self._measured = self._raw = 0.0
+        if self._learner is not None:
+            self._learner.shift(offset)
         if self._estimator is not None and self._estimator.initialised:
             self._estimator.shift(offset)
             self._goal = goal + self._estimator.estimate().position
@@ -195,13 +271,16 @@ class Navigation:
         vel: Sequence[float],
         ang_vel: float,
         stamp: float,
+        *,
+        received: float | None = None,
     ) -> bool:
         """Take one odometry message; return False (and log why) if it was rejected.
 
         loc [m] and angle [rad]: pose in the odometry frame; vel [m/s]: body-frame velocity;
-        ang_vel [rad/s]; stamp [s]: the message's time stamp. Rejected: non-finite, duplicated
-        or out-of-order messages, and (with the estimator) outliers. An odometry jump is
-        absorbed by re-anchoring the arc, and reported.
+        ang_vel [rad/s]; stamp [s]: the message's time stamp; received [s]: when it arrived, on
+        the clock `run` is called with (default: taken as the next `run` time). Rejected:
+        non-finite, duplicated, out-of-order or future-stamped messages, and (with the
+        estimator) outliers. An odometry jump is absorbed by re-anchoring the arc, and reported.
         """
         try:
             x, y = (float(c) for c in loc)
@@ -212,19 +291,28 @@ class Navigation:
         if not all(math.isfinite(v) for v in values):
             return self._reject(f"non-finite odometry at stamp {stamp!r}")
         t = values[-1]
+        if received is not None:
+            received = require_number("received", received, unit="s")
+        clock = received if received is not None else self._clock + self._hold_time()
+        if math.isfinite(clock) and t > clock + self.max_stamp_lead:
+            return self._refuse_future(t, clock)
         if t <= self._last_stamp:
-            kind = "duplicated" if t == self._last_stamp else "out-of-order"
-            return self._reject(f"{kind} odometry stamp {t:.6f} s (last {self._last_stamp:.6f} s)")
-        self._last_stamp = t
+            if t == self._last_stamp or not self._outvoted(t):
+                kind = "duplicated" if t == self._last_stamp else "out-of-order"
+                return self._reject(f"{kind} odometry stamp {t:.6f} s (last {self._last_stamp:.6f} s)")
+        self._refused.clear()
         odom = _Odometry(x, y, values[2], vx, t)
-        if self._tracker is None:
+        if self._tracker is None or self._raw_tracker is None:
             self._tracker = ArcTracker(x, y, odom.theta, self._curvature)
+            self._raw_tracker = ArcTracker(x, y, odom.theta, self._curvature)
         scale = self.odometry_scale
         progress = self._tracker.progress(x, y, commit=False) / scale
+        time = self._estimator.smooth_time(t) if self._estimator is not None else t
+        told_time = time - self.latency.sensor
         if self._estimator is not None:
-            measured_at = self._estimator.smooth_time(t) - self.latency.sensor
-            verdict = self._estimator.update(measured_at, progress, vx / scale, self._history)
+            verdict = self._estimator.update(told_time - self._offset, progress, vx / scale, self._history)
             if verdict is Verdict.OUTLIER:
+                self._last_stamp = t
                 self._note = f"odometry outlier at {t:.3f} s rejected"
                 return self._reject(f"outlier odometry at stamp {t:.6f} s (far from the prediction)")
             if verdict is Verdict.JUMP:
@@ -233,15 +321,28 @@ class Navigation:
                 self._jumps += 1
                 self._note = f"odometry jumped by {self._estimator.jump_size:+.3f} m at {t:.3f} s; re-anchored"
                 log.warning("%s", self._note)
+                self._rest.clear()
+                self._noise.moving()
+                if self._learner is not None:
+                    self._learner.forget_recent()
+        self._last_stamp = t
         self._tracker.commit()
+        self._raw = self._raw_tracker.progress(x, y) / scale
         self._odom = odom
         self._measured = progress
+        if received is None:
+            self._arrived = True  # arrival time: the next `run`
+        else:
+            self._fresh_at = max(self._fresh_at, received)
+        if self._learner is not None:
+            self._learner.observe(told_time, progress, vx / scale)
+        self._watch_rest(told_time - self._offset, progress, vx / scale)
         return True
 
     # -- outputs --------------------------------------------------------------------------
     @property
     def done(self) -> bool:
-        """True once the car is at rest within `tolerance` of the goal."""
+        """True once odometry puts the car at rest within `tolerance` of the goal."""
         return self._done
 
     @property
@@ -253,18 +354,57 @@ class Navigation:
         """Odometry jumps absorbed so far."""
         return self._jumps
 
-    def run(self, now: float) -> DriveCommand:
-        """The command to send at time `now` [s]; call it once per control period."""
+    @property
+    def learned(self) -> LearnedModel | None:
+        """What has been learned of the car so far (None with adapt=False)."""
+        return None if self._learner is None else self._learner.model()
+
+    def run(self, now: float, *, learn: bool = True) -> DriveCommand:
+        """The command to send at time `now` [s]; call it once per control period.
+
+        learn: then do a slice of the learning (`learn()`) before returning. An adapter that
+        wants the command out first passes False and calls `learn()` after sending it.
+        """
+        command = self._run(now)
+        if learn:
+            self.learn()
+        return command
+
+    def learn(self) -> None:
+        """One slice of fitting the car's model (a few milliseconds at most; nothing without
+        adapt=True or new data). The whole search runs while the car stands, a quick one while
+        it drives."""
+        if self._learner is not None:
+            resting = self._status.phase in (Phase.DONE, Phase.IDLE, Phase.SETTLE, Phase.NO_ODOMETRY, Phase.STALE)
+            self._learner.step(full=resting)
+
+    def _run(self, now: float) -> DriveCommand:
         now = require_number("now", now, unit="s")
+        if self._calls and now - self._calls[-1] > (self.command_timeout or math.inf) and not self._gap_warned:
+            self._gap_warned = True
+            log.warning(
+                "run() calls %.3f s apart: longer than the car's command timeout (%g s), it stops between them",
+                now - self._calls[-1],
+                self.command_timeout,
+            )
+        if not self._calls or now > self._calls[-1]:
+            self._calls.append(now)
+        self._clock = max(self._clock, now)
+        if self._arrived:
+            self._arrived = False
+            self._fresh_at = max(self._fresh_at, now)
         odom = self._odom
         if odom is None:
             return self._hold(now, Phase.NO_ODOMETRY, "no odometry received yet")
-        age = now - odom.stamp
+        age = max(now - odom.stamp, now - self._fresh_at)
         if age > self.odom_timeout:
-            return self._hold(now, Phase.STALE, f"odometry is {age:.3f} s old (timeout {self.odom_timeout:g} s)")
+            why = "old" if now - odom.stamp >= now - self._fresh_at else "old by arrival (its stamps are no guide)"
+            return self._hold(now, Phase.STALE, f"odometry is {age:.3f} s {why} (timeout {self.odom_timeout:g} s)")
         if self._goal is None:
             return self._hold(now, Phase.IDLE, "no goal")
         goal = self._goal
+        hold = self._hold_time()
+        replanned = self._sync_model()
         measured_at, measured, measured_speed, uncertainty = self._measurement()
         position, speed = predict(
             position=measured,
@@ -272,33 +412,37 @@ class Navigation:
             measured_at=measured_at,
             until=now + self.latency.actuation,
             history=self._history,
-            loop=self.speed_loop,
+            loop=self._loop,
         )
         to_go = goal - position
-        measured_error = goal - measured
-        if self._done and abs(measured_error) > self.rearm_distance:
+        if self._done and abs(goal - self._measured) > self.rearm_distance:
             self._done = False
+        if not self._done:
+            self._done = self._rest.confirms(goal, self.tolerance) and self._settled(speed)
+        if self._done:
+            self._playback.clear()
+            return self._hold(now, Phase.DONE, "at rest at the goal", position, speed)
         at_rest = abs(measured_speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
+        sure = uncertainty <= 0.5 * self.tolerance
         if self._cycle_guard:
             # Rest must hold whatever the latency model: commands zero for LATENCY_DOUBT of the
             # dead time longer; and judge where a slow loop will roll to, not where it is.
             at_rest = at_rest and self._history.all_zero_since(measured_at - LATENCY_DOUBT * self.latency.total)
-            measured_error -= self.speed_loop.propagate(measured_speed, 0.0, _FOREVER_S)[1]
-        sure = uncertainty <= 0.5 * self.tolerance
-        if not self._done:
-            self._done = at_rest and sure and abs(measured_error) <= self.tolerance
-        if self._done:
-            self._playback.clear()
-            return self._hold(now, Phase.DONE, "at rest at the goal", position, speed)
-        if self._cycle_guard:
-            return self._correct_from_rest(now, goal - position, at_rest and sure, position, speed)
+            # ... and only once the odometry has had its say (the rest window is full enough).
+            settled = at_rest and sure and self._rest.samples >= _REST_SAMPLES
+            return self._correct_from_rest(now, goal - position, settled, position, speed)
         stopped = abs(speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
         if abs(to_go) <= self.tolerance and (stopped or self._quiet(speed)):
             return self._hold(now, Phase.SETTLE, "stopped at the goal, waiting for odometry", position, speed)
         if stopped and not sure and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
             return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
-        target = self._plan.target_speed(to_go, speed, snap=0.1 * self.tolerance)
-        velocity = self.speed_loop.command_for(speed, target, self.period)
+        previous = self._status.target_speed if self._status.phase in _DRIVING and not replanned else None
+        target = self._plan.target_speed(to_go, speed, snap=0.1 * self.tolerance, hold=hold, previous=previous)
+        # Speeding up, the command assumes the car may be faster than the model (it only gets
+        # there later if not); slowing down it assumes the model, since less lead would overshoot.
+        speeding_up = abs(target) > abs(speed) and target * speed >= 0.0
+        loop = self._lead_loop() if speeding_up else self._loop
+        velocity = loop.command_for(speed, target, hold)
         if not math.isfinite(velocity):  # defensive: never let a non-finite value reach the car
             return self._hold(now, Phase.STALE, "internal error: non-finite command", position, speed)
         self._watch_for_limit_cycle(velocity)
@@ -311,6 +455,98 @@ class Navigation:
         self._history.replace_last(require_number("velocity", velocity, unit="m/s"))
 
     # -- internals ------------------------------------------------------------------------
+    def _hold_time(self) -> float:
+        """How long the next command will hold [s]: the time to the next `run` call, predicted
+        from the recent call times (a steady clock, or one that alternates, as a gym stepping
+        10 ms physics under a 40 Hz loop does: 30, 20, 30 ms); the nominal period until known."""
+        calls = self._calls
+        if len(calls) < 5:
+            return self.period
+        gaps = [b - a for a, b in itertools.pairwise(calls)]
+        steady = max(gaps) - min(gaps) <= 1e-3 * self.period
+        if steady:
+            return gaps[-1]
+        alternating = all(abs(gaps[i] - gaps[i - 2]) <= 1e-3 * self.period for i in range(2, len(gaps)))
+        if alternating:
+            return gaps[-2]
+        return statistics.median(gaps)
+
+    def _sync_model(self) -> bool:
+        """Adopt what the learner holds now (its loop and dead time), if it changed enough and
+        the moment allows: not while braking or playing a correction, where a model that moves
+        under the plan would ask for more than the limits. True if the model changed.
+
+        On a change the estimator starts afresh from the next odometry message (its state was
+        built with the old model); until then the raw odometry stands in.
+        """
+        learner = self._learner
+        if learner is None:
+            return False
+        offset = learner.offset
+        loop = learner.loop()
+        if loop is self._loop and offset == self._offset:
+            return False
+        if abs(offset - self._offset) <= 1e-4 and _close_loops(loop, self._loop):
+            return False
+        if self._status.phase in (Phase.BRAKE, Phase.CORRECT):
+            return False
+        self._offset = offset
+        if loop is not self._loop:
+            self._loop = loop
+            self._plan = StepPlan.build(self.limits, loop, self.period)
+        if self._estimator is not None:
+            self._estimator = self._new_estimator()
+        return True
+
+    def _lead_loop(self) -> SpeedLoop:
+        if self._learner is None:
+            return self._loop
+        return self._learner.lead_loop(known=self.model_known)
+
+    def _settled(self, speed: float) -> bool:
+        """Nothing left to move the car: the model rolls it no further than 1 % of tolerance."""
+        return abs(self._loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= 0.01 * self.tolerance or abs(speed) == 0.0
+
+    def _watch_rest(self, measured_at: float, progress: float, speed: float) -> None:
+        """Feed the rest window with odometry taken while nothing drives the car."""
+        resting = abs(speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
+        if resting:
+            self._rest.add(measured_at, progress)
+            self._noise.at_rest(progress, speed)
+        else:
+            self._rest.clear()
+            self._noise.moving()
+
+    def _refuse_future(self, stamp: float, clock: float) -> bool:
+        why = (
+            f"odometry stamped {stamp - clock:+.3f} s ahead of the controller's clock (bound {self.max_stamp_lead:g} s)"
+        )
+        self._rejected += 1
+        self._note = "future-stamped odometry refused"
+        if not self._future_warned:
+            self._future_warned = True
+            log.warning("rejected %s; further ones are refused silently", why)
+        return False
+
+    def _outvoted(self, stamp: float) -> bool:
+        """Is the newest accepted stamp the wrong one? Messages refused as out of order that are
+        in order among themselves outvote it after _OUTVOTE of them: accept from here on."""
+        refused = self._refused
+        if refused and stamp <= refused[-1]:
+            refused.clear()
+        refused.append(stamp)
+        if len(refused) < _OUTVOTE:
+            return False
+        log.warning(
+            "odometry stamp %.6f s was wrong: %d later messages are in order before it; accepting them",
+            self._last_stamp,
+            len(refused),
+        )
+        self._last_stamp = -math.inf
+        self._estimator = self._new_estimator()
+        self._rest.clear()
+        return True
+
     def _watch_for_limit_cycle(self, velocity: float) -> None:
         """Latch the guard once the command has reversed LIMIT_CYCLE_REVERSALS times.
 
@@ -347,7 +583,8 @@ class Navigation:
         return open_loop_move(self._plan, self.tolerance, distance, speed)
 
     def _measurement(self) -> tuple[float, float, float, float]:
-        """(time [s], position [m], speed [m/s], position std [m]) of the newest state known.
+        """(time [s], position [m], speed [m/s], position std [m]) of the newest state known,
+        in the commands' time frame (the learned dead time applied).
 
         From the estimator, or the raw odometry (taken at face value: std 0).
         """
@@ -356,10 +593,11 @@ class Navigation:
             return est.time, est.position, est.speed, est.position_std
         assert self._odom is not None
         odom = self._odom
-        return odom.stamp - self.latency.sensor, self._measured, odom.speed / self.odometry_scale, 0.0
+        measured_at = odom.stamp - self.latency.sensor - self._offset
+        return measured_at, self._measured, odom.speed / self.odometry_scale, 0.0
 
     def _quiet(self, speed: float) -> bool:
-        return _quiet(self.speed_loop, self.period, self.tolerance, speed)
+        return _quiet(self._loop, self.period, self.tolerance, speed)
 
     def _reject(self, why: str) -> bool:
         self._rejected += 1
@@ -376,6 +614,8 @@ class Navigation:
         self, now: float, velocity: float, phase: Phase, reason: str, position: float, speed: float, target: float
     ) -> DriveCommand:
         self._history.record(now + self.latency.actuation, velocity)
+        if self._learner is not None:
+            self._learner.command(now + self.latency.actuation, velocity)
         goal = self._distance if self._goal is None else self._goal
         offset = goal - self._distance  # positions are reported from where the goal was set
         believed = self._measurement()[1] if self._odom is not None else 0.0
@@ -391,8 +631,88 @@ class Navigation:
             target_speed=target,
             done=self._done,
             rejected_odometry=self._rejected,
+            odometry_position=self._raw,
+            jumps=self._jumps,
+            learned=None if self._learner is None else self._learner.model(),
         )
         return DriveCommand(velocity=velocity, curvature=self._curvature)
+
+
+class _RestWindow:
+    """Odometry positions taken while the car stands (nothing commanded), to say from the
+    odometry itself — not the model — whether it is at the goal, and not creeping.
+
+    Running sums since the car came to rest (O(1) a message; `BatchNavigation` keeps the same
+    sums as arrays): count, and sums of t, t^2, s, s^2 and t s, with t from the first sample.
+    """
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self._t0: float | None = None
+        self._sums = [0.0] * 6  # n, St, Stt, Ss, Sss, Sts
+
+    def add(self, time: float, position: float) -> None:
+        if self._t0 is None:
+            self._t0 = time
+        t = time - self._t0
+        sums = self._sums
+        sums[0] += 1.0
+        sums[1] += t
+        sums[2] += t * t
+        sums[3] += position
+        sums[4] += position * position
+        sums[5] += t * position
+
+    @property
+    def samples(self) -> int:
+        return round(self._sums[0])
+
+    def confirms(self, goal: float, tolerance: float) -> bool:
+        """At rest within `tolerance` [m] of `goal` [m]? See `rest_confirms`."""
+        return rest_confirms(*self._sums, goal=goal, tolerance=tolerance)
+
+
+def rest_confirms(
+    n: float, st: float, stt: float, ss: float, sss: float, sts: float, *, goal: float, tolerance: float
+) -> bool:
+    """From the running sums of positions s at times t taken at rest: at least _REST_SAMPLES of
+    them, their mean within `tolerance` of `goal` and known to tolerance / 2 (the spread of the
+    samples, inflated for few of them), and no creep: the fitted slope moves the car less than
+    tolerance / 4 (plus two standard errors) across the window."""
+    if n < _REST_SAMPLES:
+        return False
+    mean = ss / n
+    spread = math.sqrt(max(sss - n * mean * mean, 0.0) / (n - 1.0)) * (1.0 + 2.0 / math.sqrt(n))
+    error = spread / math.sqrt(n)
+    if error > 0.5 * tolerance or abs(goal - mean) > tolerance:
+        return False
+    sxx = stt - st * st / n
+    if sxx <= 0.0:
+        return True
+    slope = (sts - st * ss / n) / sxx
+    span = 2.0 * math.sqrt(3.0 * sxx / n)  # the window's length, from the spread of its times
+    return abs(slope) * span <= 0.25 * tolerance + 2.0 * error
+
+
+def _close_loops(a: SpeedLoop, b: SpeedLoop) -> bool:
+    """Are two loops the same model within 0.5 % in every constant?"""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, Scaled) and isinstance(b, Scaled):
+        return abs(a.gain - b.gain) <= 0.001 and _close_loops(a.inner, b.inner)
+    da, db = a.to_dict(), b.to_dict()
+    if da.keys() != db.keys():
+        return False
+    for key, value in da.items():
+        other = db[key]
+        if isinstance(value, str) or isinstance(other, str):
+            if value != other:
+                return False
+        elif abs(value - other) > 0.005 * max(abs(value), abs(other)):
+            return False
+    return True
 
 
 def open_loop_move(plan: StepPlan, tolerance: float, distance: float, speed: float) -> list[float]:
@@ -424,6 +744,10 @@ def _quiet(loop: SpeedLoop, period: float, tolerance: float, speed: float) -> bo
     if abs(speed) * period > negligible:
         return False
     return abs(loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= negligible
+
+
+#: Phases whose target speed is a plan the next period continues.
+_DRIVING = frozenset({Phase.ACCELERATE, Phase.CRUISE, Phase.BRAKE})
 
 
 def _phase(speed: float, target: float) -> Phase:

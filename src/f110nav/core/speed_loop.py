@@ -66,6 +66,11 @@ class SpeedLoop(ABC):
         fields = {k: v for k, v in vars(self).items() if not math.isinf(v)}
         return {"model": self.kind, **fields}
 
+    def for_planning(self) -> SpeedLoop:
+        """The model the control law plans whole stops with (closed forms): this one, or a
+        simpler one close to it where this one has none (see FirstOrder.rest_gain)."""
+        return self
+
     def with_max_command(self, max_command: float) -> SpeedLoop:
         """The same loop with the car's command clamp [m/s]."""
         updated: SpeedLoop = replace(cast(Any, self), max_command=max_command)
@@ -214,9 +219,7 @@ class FirstOrder(SpeedLoop):
             "saturation",
             require_range("speed_loop.saturation", self.saturation, low=0.0, low_open=True, unit="m/s^2"),
         )
-        object.__setattr__(
-            self, "rest_gain", require_range("speed_loop.rest_gain", self.rest_gain, low=0.01, high=1.0)
-        )
+        object.__setattr__(self, "rest_gain", require_range("speed_loop.rest_gain", self.rest_gain, low=0.01, high=1.0))
         object.__setattr__(
             self,
             "rest_speed",
@@ -234,6 +237,11 @@ class FirstOrder(SpeedLoop):
             data.pop("rest_gain")
             data.pop("rest_speed")
         return data
+
+    def for_planning(self) -> SpeedLoop:
+        # The slow regime near rest has no closed-form braking distance; the law plans with the
+        # plain loop and the prediction (which uses this model) corrects it period by period.
+        return self if self.rest_gain == 1.0 else replace(self, rest_gain=1.0)
 
     def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
         u = self._clamp(u)
@@ -314,6 +322,54 @@ class FirstOrder(SpeedLoop):
             # integral of the normalised exponential step: tau - dt e^(-dt/tau) / (1 - e^(-dt/tau))
             return dv * (tau - dt * decay / (1.0 - decay))
         return super().braking_excess(dv, dt)
+
+
+class Scaled(SpeedLoop):
+    """`inner`, seen through odometry that reads `gain` times the loop's speed (a wheel-radius
+    error of the odometry, or a speed loop that settles off its command): speeds and distances
+    in the odometry's units, commands in the loop's. Learned online (`core.learning`)."""
+
+    def __init__(self, inner: SpeedLoop, gain: float) -> None:
+        self.inner = inner
+        self.gain = require_range("speed_loop.gain", gain, low=0.5, high=2.0)
+        self.max_command = inner.max_command
+
+    @property
+    def kind(self) -> str:
+        return self.inner.kind
+
+    def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
+        g = self.gain
+        v_end, dist = self.inner.propagate(v / g, u, dt)
+        return v_end * g, dist * g
+
+    def command_for(self, v0: float, v1: float, dt: float) -> float:
+        return self.inner.command_for(v0 / self.gain, v1 / self.gain, dt)
+
+    def max_change(self, dt: float) -> float:
+        return self.inner.max_change(dt) * self.gain
+
+    def braking_excess(self, dv: float, dt: float) -> float:
+        return self.inner.braking_excess(dv / self.gain, dt) * self.gain
+
+    def to_dict(self) -> dict[str, float | str]:
+        return self.inner.to_dict()
+
+    def with_max_command(self, max_command: float) -> SpeedLoop:
+        return Scaled(self.inner.with_max_command(max_command), self.gain)
+
+    def for_planning(self) -> SpeedLoop:
+        inner = self.inner.for_planning()
+        return self if inner is self.inner else Scaled(inner, self.gain)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Scaled) and other.inner == self.inner and other.gain == self.gain
+
+    def __hash__(self) -> int:
+        return hash((self.inner, self.gain))
+
+    def __repr__(self) -> str:
+        return f"Scaled({self.inner!r}, gain={self.gain!r})"
 
 
 def speed_loop_from_dict(data: Mapping[str, object], *, where: str = "speed_loop") -> SpeedLoop:

@@ -116,9 +116,13 @@ def run_batch(
 def unsupported(car: CarModel, control_rate: float) -> ConfigError | None:
     """Why the batch engine cannot drive `car` at `control_rate` (None: it can)."""
     if car.integration != "exact":
-        return ConfigError("car.integration", '"exact" in the batch engine (use the single-car engine)', car.integration)
+        return ConfigError(
+            "car.integration", '"exact" in the batch engine (use the single-car engine)', car.integration
+        )
     if isinstance(car.speed_loop, FirstOrder) and car.speed_loop.rest_gain != 1.0:
-        return ConfigError("speed_loop.rest_gain", "1 in the batch engine (use the single-car engine)", car.speed_loop.rest_gain)
+        return ConfigError(
+            "speed_loop.rest_gain", "1 in the batch engine (use the single-car engine)", car.speed_loop.rest_gain
+        )
     if car.odometry.stamp != "publication":
         return ConfigError("odometry.stamp", '"publication" in the batch engine', car.odometry.stamp)
     clean = OdometryFaults()
@@ -330,22 +334,20 @@ class _Batch:
         self.odom_written[idx] += 1
 
     def _deliver(self, now: float) -> None:
-        """Hand each car's newest delivered odometry to its controller."""
+        """Hand each car's delivered odometry to its controller, oldest first (as `run_drive`
+        does: the controller's rest window counts every message)."""
         rows = np.arange(self.ids.size)
-        before = self.odom_read.copy()
         for _ in range(self.odom_ring):
             pending = self.odom_read < self.odom_written
             col = self.odom_read % self.odom_ring
-            arrived = pending & (self.odom_time[rows, col] <= now + 1e-9)
-            if not arrived.any():
+            arrived = np.flatnonzero(pending & (self.odom_time[rows, col] <= now + 1e-9))
+            if not arrived.size:
                 break
-            self.odom_read += arrived
-        fresh = np.flatnonzero(self.odom_read > before)
-        if fresh.size:
-            col = (self.odom_read[fresh] - 1) % self.odom_ring
+            col = col[arrived]
             self.nav.update_odometry(
-                fresh, self.odom_pos[fresh, col], self.odom_vel[fresh, col], self.odom_time[fresh, col]
+                arrived, self.odom_pos[arrived, col], self.odom_vel[arrived, col], self.odom_time[arrived, col]
             )
+            self.odom_read[arrived] += 1
 
     def _finish(self, idx: NDArray[np.intp], j: int) -> None:
         """Write the outcome of the cars at `idx`, which end their drive at boundary j."""

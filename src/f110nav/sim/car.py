@@ -35,7 +35,6 @@ from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import RateLimited, SpeedLoop
 from f110nav.errors import ConfigError, require_range, validate_fields
 
-
 #: How odometry is stamped: "publication" — when it is sent, i.e. the state is the sensor
 #: latency older than its stamp (f110nav's definition of sensor latency); "measurement" — when
 #: the state was measured, though it is still delivered the sensor latency later.
@@ -236,8 +235,10 @@ class CarSimulator:
             self._next_tick = start_time + self._phase
             self._last_publication = -math.inf
             f32 = np.float32
-            self._ox, self._oy, self._otheta = float(f32(self._ox / 5.0)), float(f32(self._oy / 5.0)), float(
-                f32(self._otheta)
+            self._ox, self._oy, self._otheta = (
+                float(f32(self._ox / 5.0)),
+                float(f32(self._oy / 5.0)),
+                float(f32(self._otheta)),
             )
             self._record()
             return

@@ -9,7 +9,7 @@ arrives at t = 0, as on a real car.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -129,38 +129,78 @@ def run_drive(
     physics every `call_quantum` s: each call waits for the first multiple of it at or after
     its due time (40 Hz on 10 ms: calls 30, 20, 30, 20 ms apart).
     """
+    return run_goals(
+        controller,
+        car,
+        goals=[(distance, curvature)],
+        limits=limits,
+        control_rate=control_rate,
+        seed=seed,
+        max_time=max_time,
+        hold=hold,
+        warmup=warmup,
+        on_tick=on_tick,
+        observer=observer,
+        call_quantum=call_quantum,
+    )[0]
+
+
+def run_goals(
+    controller: Controller,
+    car: CarModel,
+    *,
+    goals: Sequence[tuple[float, float]],
+    limits: MotionLimits,
+    control_rate: float,
+    seed: int = 0,
+    max_time: float | None = None,
+    hold: float = 0.5,
+    warmup: float = 0.5,
+    on_tick: Callable[[float, Controller], None] | None = None,
+    observer: DriveObserver | None = None,
+    call_quantum: float = 0.0,
+) -> list[DriveResult]:
+    """`run_drive` for several (distance [m], curvature [1/m]) goals in a row, one controller
+    and one car throughout: each goal is set once the previous one was done for `hold` s (or
+    ran out of time), and measured from its own start (its times from 0 at its goal)."""
     check_command_timeout(control_rate, car)
     period = 1.0 / control_rate
     quantum = require_range("call_quantum", call_quantum, low=0.0, high=period, unit="s")
-    t_star = optimal_time(distance, limits)
     warmup_ticks = math.ceil((max(warmup, 0.0) + car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
     sim = CarSimulator(car, seed=seed, start_time=-warmup_ticks * period)
-    limit = max_time if max_time is not None else 2.0 * t_star + car.latency.total + 5.0
-    trace = ControlTrace()
-    done_at: float | None = None
+    results: list[DriveResult] = []
     k = -warmup_ticks
-    while True:
-        now = k * period
-        if quantum > 0.0:
-            now = math.ceil(now / quantum - 1e-9) * quantum
-        sim.advance_to(now)
-        if k == 0:
-            controller.set_goal(distance, curvature)
-        for msg in sim.take_odometry(now):
-            controller.update_odometry(**msg.kwargs())
+    for index, (distance, curvature) in enumerate(goals):
+        t_star = optimal_time(distance, limits)
+        limit = max_time if max_time is not None else 2.0 * t_star + car.latency.total + 5.0
+        trace = ControlTrace()
+        done_at: float | None = None
+        start: float | None = None
+        while True:
+            now = k * period
+            if quantum > 0.0:
+                now = math.ceil(now / quantum - 1e-9) * quantum
+            sim.advance_to(now)
+            if k >= 0 and start is None:
+                start = now
+                controller.set_goal(distance, curvature)
+            for msg in sim.take_odometry(now):
+                controller.update_odometry(**msg.kwargs())
+                if observer is not None:
+                    observer.odometry(msg)
+            if on_tick is not None and k >= 0:
+                on_tick(now, controller)
+            command = controller.run(now=now)
+            sim.send(command, now)
             if observer is not None:
-                observer.odometry(msg)
-        if on_tick is not None and k >= 0:
-            on_tick(now, controller)
-        command = controller.run(now=now)
-        sim.send(command, now)
-        if observer is not None:
-            observer.command(now, command)
-            observer.true_pose(now, *sim.pose)
-            observer.status(now, controller.status, command)
-        if k >= 0:
+                observer.command(now, command)
+                observer.true_pose(now, *sim.pose)
+                observer.status(now, controller.status, command)
+            k += 1
+            if start is None:
+                continue
             status = controller.status
-            trace.t.append(now)
+            trace.t.append(now - start)
             trace.true_speed.append(sim.speed)
             trace.true_travel.append(sim.travel)
             trace.velocity.append(command.velocity)
@@ -172,10 +212,15 @@ def run_drive(
                 done_at = now
             elif not controller.done:
                 done_at = None
-        if (done_at is not None and now - done_at >= hold) or now >= limit:
-            break
-        k += 1
-    return _measure(sim, trace, distance, curvature, limits, period, t_star, completed=done_at is not None)
+            if (done_at is not None and now - done_at >= hold) or now - start >= limit:
+                break
+        assert start is not None
+        last = index == len(goals) - 1
+        end = math.inf if last else now
+        results.append(
+            _measure(sim, trace, distance, curvature, limits, t_star, start, end, completed=done_at is not None)
+        )
+    return results
 
 
 def check_command_timeout(control_rate: float, car: CarModel) -> None:
@@ -196,26 +241,30 @@ def _measure(
     distance: float,
     curvature: float,
     limits: MotionLimits,
-    period: float,
     t_star: float,
+    start: float,
+    end: float,
     *,
     completed: bool,
 ) -> DriveResult:
+    """The numbers of the goal set at `start` [s] and left at `end` [s] (simulator time)."""
     t_all = np.asarray(sim.trace.t)
-    start = int(np.searchsorted(t_all, -1e-9))
-    t = t_all[start:]
-    speed = np.asarray(sim.trace.speed)[start:]
-    at_goal = control.true_travel[0]  # exact: the simulator stopped at t = 0 itself
-    travel = np.asarray(sim.trace.travel)[start:] - at_goal
+    first = int(np.searchsorted(t_all, start - 1e-9))
+    stop = int(np.searchsorted(t_all, end + 1e-9)) if math.isfinite(end) else t_all.size
+    t = t_all[first:stop] - start
+    speed = np.asarray(sim.trace.speed)[first:stop]
+    at_goal = control.true_travel[0]  # the simulator stood at the goal's tick itself
+    travel = np.asarray(sim.trace.travel)[first:stop] - at_goal
     control.true_travel[:] = [x - at_goal for x in control.true_travel]
     moving = np.flatnonzero(np.abs(speed) > REST_SPEED_MPS)
     time_s = (
         float(t[moving[-1] + 1]) if moving.size and moving[-1] + 1 < t.size else (float(t[-1]) if moving.size else 0.0)
     )
     peak_speed, peak_accel, peak_decel, violations = _check_limits(
-        speed, np.asarray(control.true_speed), period, limits
+        speed, np.asarray(control.true_speed), np.asarray(control.t), limits
     )
     odometry_error = distance - control.measured[-1] if control.measured else distance
+    period = float(np.median(np.diff(control.t))) if len(control.t) > 1 else 0.0
     return DriveResult(
         distance=distance,
         curvature=curvature,
@@ -238,9 +287,9 @@ def _measure(
 
 
 def _check_limits(
-    speed: NDArray[np.float64], tick_speed: NDArray[np.float64], period: float, limits: MotionLimits
+    speed: NDArray[np.float64], tick_speed: NDArray[np.float64], tick_time: NDArray[np.float64], limits: MotionLimits
 ) -> tuple[float, float, float, list[str]]:
-    """Peak |speed| (every step), and peak rise / fall of |speed| over each control period."""
+    """Peak |speed| (every step), and peak rise / fall of |speed| between control ticks [m/s^2]."""
     peak_speed = float(np.max(np.abs(speed))) if speed.size else 0.0
     violations = []
     if peak_speed > limits.max_speed + SPEED_SLACK_MPS:
@@ -248,20 +297,25 @@ def _check_limits(
     if tick_speed.size < 2:
         return peak_speed, 0.0, 0.0, violations
     v0, v1 = tick_speed[:-1], tick_speed[1:]
+    dt = np.diff(tick_time)
     same_side = v0 * v1 >= 0.0
-    change = (np.abs(v1) - np.abs(v0))[same_side]
-    peak_accel = float(max(change.max(initial=0.0), 0.0) / period)
-    peak_decel = float(max(-change.min(initial=0.0), 0.0) / period)
+    change = ((np.abs(v1) - np.abs(v0)) / dt)[same_side]
+    peak_accel = float(max(change.max(initial=0.0), 0.0))
+    peak_decel = float(max(-change.min(initial=0.0), 0.0))
     slack = 1.0 + LIMIT_SLACK
     if peak_accel > limits.max_accel * slack:
         violations.append(f"accel {peak_accel:.3f} m/s^2 > max_accel {limits.max_accel:g}")
     if peak_decel > limits.max_decel * slack:
         violations.append(f"decel {peak_decel:.3f} m/s^2 > max_decel {limits.max_decel:g}")
-    # A period through zero both brakes and speeds up: its time must fit both at the limits.
+    # An interval through zero both brakes and speeds up: its time must fit both at the limits.
     crossing = ~same_side
     need = np.abs(v0[crossing]) / limits.max_decel + np.abs(v1[crossing]) / limits.max_accel
-    if need.size and float(need.max()) > period * slack:
-        violations.append(f"reversal faster than the limits allow ({float(need.max()):.3f} s > {period:.3f} s)")
+    over = need - dt[crossing] * slack
+    if over.size and float(over.max()) > 0.0:
+        worst = int(np.argmax(over))
+        violations.append(
+            f"reversal faster than the limits allow ({float(need[worst]):.3f} s > {float(dt[crossing][worst]):.3f} s)"
+        )
     return peak_speed, peak_accel, peak_decel, violations
 
 

@@ -1,0 +1,526 @@
+"""Learning the car while it drives: its dead time and its speed loop, from its own commands and odometry.
+
+No user's car matches what they type in. The controller knows exactly what it sent, so the
+odometry tests any model of the car: from a measured speed, push the speed through the
+commands in flight for one control horizon (the dead time and a period: exactly what the
+controller predicts over) and compare with what odometry measured then. A wrong dead time
+shows as a response that comes early or late; a wrong loop as one that is too fast or too slow.
+
+What is learned is the model family `identify` fits: the dead-time offset against what the
+controller was told, a first-order loop with separate up / down time constants, saturation and
+a gain from rest (a rate-limited loop is its limit of a negligible time constant), and the
+odometry's gain against the commanded speed (a scale error of either).
+
+The fit is a search over candidate models scored on every horizon of the recent data at once
+(numpy over candidates x horizons): first a grid of dead times x loop speeds x loop kinds,
+then coordinate refinement of every parameter. The score includes a prior that pulls each
+parameter toward what was told, so what the data cannot show stays as told. The search runs in
+slices of at most `BATCH` candidates, one slice per `step()` call, so a control period never
+carries more than a few milliseconds of it (the ROS node runs it after sending the command).
+
+Guard: learning must never make the car worse than the model it was told. A fitted model is
+used only if it explains the data clearly better than the told one (with the prior's cost
+included), its parameters stay within bounds, and it is adopted only at moments the controller
+chooses (not mid-braking). Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from f110nav.core.limits import Latency
+from f110nav.core.odometry_noise import OdometryNoise
+from f110nav.core.prediction import TIME_EPS
+from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, Scaled, SpeedLoop
+
+Array = NDArray[np.float64]
+
+#: Parameters: dead-time offset [s], ln tau_up, ln tau_down, ln saturation, ln rest_gain, ln gain.
+_N = 6
+#: Below this time constant [s] a learned loop is a rate limit (its lag is below a 5 ms tick).
+RATE_LIMITED_TAU_S = 0.004
+#: Where a rate-limited or ideal loop sits in the family: a lag far below any control period.
+_RL_TAU_S = 0.001
+_TAU = (math.log(0.0008), math.log(3.0))
+_SAT = (math.log(0.5), math.log(80.0))
+_REST = (math.log(0.05), 0.0)
+_GAIN = (math.log(0.8), math.log(1.25))
+#: Candidates scored per `step()` call.
+BATCH = 64
+#: Informative horizons kept (oldest dropped first), fitted on (the newest), and needed for a fit.
+_WINDOW = 240
+_FIT_HORIZONS = 80
+_QUICK_HORIZONS = 40
+_MIN_HORIZONS = 6
+#: New informative horizons that start a quick refit while driving (a full one starts whenever
+#: the car stands with new data).
+_REFIT_AFTER = 20
+#: A fitted model is used once its score is below this fraction of the told model's.
+_BETTER = 0.6
+#: ... and the told model misses the data by more than the noise (its mean squared
+#: normalized error above this).
+_TOLD_OFF = 2.0
+#: A fit that explains the data to this (mean squared normalized error) confirms its model:
+#: commands then lead with it fully.
+_CONFIRMED = 4.0
+#: A learned gain from rest below this is part of the model; above it, the plain loop. Likewise
+#: an odometry gain further than this from 1.
+_REST_EVIDENT = 0.7
+_GAIN_EVIDENT = 0.003
+#: Prior std of the parameters: dead time (fraction of the told one, at least a period), lag
+#: constants told lagging / told without lag, saturation, rest gain, odometry gain (log units).
+_PRIOR_DEAD = 0.3
+_PRIOR_TAU = 0.5
+_PRIOR_TAU_NONE = 3.0
+_PRIOR_SAT = 0.4
+_PRIOR_REST = 1.0
+_PRIOR_GAIN = 0.03
+
+
+@dataclass(frozen=True)
+class LearnedModel:
+    """What Navigation has learned of the car.
+
+    dead_time [s]: total (sensor + actuation) dead time as the odometry shows it; speed_loop:
+    the learned loop (RateLimited when its lag is negligible); odometry_gain: odometry speed
+    over the loop's speed (1: none; else a scale error of the odometry or of the speed loop);
+    confidence (0..1): how well the fit explains the data (1 = to the noise); samples:
+    control horizons it was fitted on; active: used for prediction and control now. score_told
+    / score_learned: mean squared normalized horizon errors (1 = the noise level).
+    """
+
+    dead_time: float
+    speed_loop: SpeedLoop
+    odometry_gain: float
+    confidence: float
+    samples: int
+    active: bool
+    score_told: float
+    score_learned: float
+
+    def describe(self) -> str:
+        """One line for a person."""
+        loop = self.speed_loop.to_dict()
+        params = ", ".join(f"{k} {v:.4g}" for k, v in loop.items() if k not in ("model", "max_command"))
+        state = "in use" if self.active else "not in use"
+        gain = ""
+        if abs(self.odometry_gain - 1.0) > _GAIN_EVIDENT:
+            gain = f", odometry reads {100 * (self.odometry_gain - 1):+.1f} % of the loop's speed"
+        return (
+            f"learned: dead time {self.dead_time * 1000:.1f} ms, {loop['model']} loop ({params}){gain}, "
+            f"fit to {self.score_learned:.2g} x noise (told model: {self.score_told:.2g}), "
+            f"{self.samples} horizons, {state}"
+        )
+
+
+class CarLearner:
+    """Online fit of the dead-time offset and speed loop (see the module docstring).
+
+    loop, latency: what the controller was told; period [s]: the control period; noise: the
+    odometry's noise (shared with the estimator: measured at rest).
+    """
+
+    def __init__(self, loop: SpeedLoop, latency: Latency, period: float, *, noise: OdometryNoise) -> None:
+        self.told_loop = loop
+        self.told_latency = latency
+        self.period = period
+        self.noise = noise
+        self._max_command = loop.max_command
+        span = max(0.6 * latency.total, 2.0 * period)
+        self._lower = np.array([max(-latency.total - 0.005, -span), _TAU[0], _TAU[0], _SAT[0], _REST[0], _GAIN[0]])
+        self._upper = np.array([span, _TAU[1], _TAU[1], _SAT[1], _REST[1], _GAIN[1]])
+        self._told, self._prior_sd = _prior(loop, latency, period)
+        self._told = np.clip(self._told, self._lower, self._upper)
+        self._horizon = max(latency.total + period, 2.0 * period, 0.05)
+        self._recent: deque[tuple[float, float, float]] = deque()  # (time [s], position [m], speed [m/s])
+        self._commands: deque[tuple[float, float]] = deque()  # (effect time [s], velocity [m/s])
+        self._data: deque[tuple[float, float, float, float, float, float]] = deque(maxlen=_WINDOW)
+        self._new = 0  # informative horizons since the last fit started
+        self._fit: Iterator[None] | None = None
+        self._best = self._told.copy()  # parameters of the last completed fit
+        self._score_told = math.inf
+        self._score_learned = math.inf
+        self._fitted_on = 0
+        self._active = False
+        self._loop_cache: tuple[tuple[float, ...], SpeedLoop] | None = None
+        self._model: LearnedModel | None = None
+
+    # -- what the controller uses ---------------------------------------------------------------
+    @property
+    def active(self) -> bool:
+        """Is the learned model the one to use (clearly better than the told one)?"""
+        return self._active
+
+    @property
+    def offset(self) -> float:
+        """Dead-time offset [s] to use: the learned one while active, else 0 (the told one)."""
+        return float(self._best[0]) if self._active else 0.0
+
+    def loop(self) -> SpeedLoop:
+        """The speed loop to predict and plan with: learned while active, else the told one."""
+        if not self._active:
+            return self.told_loop
+        key = tuple(float(x) for x in self._best)
+        if self._loop_cache is None or self._loop_cache[0] != key:
+            self._loop_cache = (key, self._as_loop(self._best))
+        return self._loop_cache[1]
+
+    def lead_loop(self, *, known: bool) -> SpeedLoop:
+        """The loop to turn a target speed into a command with, while speeding up.
+
+        A command that leads the speed (asks for more than the target, so a lagging loop gets
+        there in one period) pushes a car faster than the model past the limits. Until a fit
+        explains the car to near its noise, the command leads as little as for a loop a third
+        as slow as the model; then fully. `known`: the told model is certain (identified).
+        """
+        base = self.loop()
+        confirmed = self._score_learned if self._active else self._score_told
+        if known or confirmed <= _CONFIRMED:
+            return base
+        gain, inner = 1.0, base
+        if isinstance(base, Scaled):
+            inner, gain = base.inner, base.gain
+        if not isinstance(inner, FirstOrder):
+            return base
+        fast: SpeedLoop
+        tau_up, tau_down = inner.tau_up / 3.0, inner.tau_down / 3.0
+        if tau_up < RATE_LIMITED_TAU_S and tau_down < RATE_LIMITED_TAU_S:
+            fast = Ideal(max_command=self._max_command)
+        else:
+            fast = _first_order(tau_up, tau_down, 3.0 * inner.saturation, inner.rest_gain, self._max_command)
+        return fast if gain == 1.0 else Scaled(fast, gain)
+
+    def model(self) -> LearnedModel:
+        """The learned model for the status, the summary and a car profile."""
+        if self._model is None:
+            loop = self._as_loop(self._best)
+            fit = self._score_learned if math.isfinite(self._score_learned) else math.nan
+            self._model = LearnedModel(
+                dead_time=self.told_latency.total + float(self._best[0]),
+                speed_loop=loop.inner if isinstance(loop, Scaled) else loop,
+                odometry_gain=loop.gain if isinstance(loop, Scaled) else 1.0,
+                confidence=0.0 if not math.isfinite(fit) else float(min(1.0, 1.0 / max(fit, 1e-9))),
+                samples=self._fitted_on,
+                active=self._active,
+                score_told=self._score_told if math.isfinite(self._score_told) else math.nan,
+                score_learned=fit,
+            )
+        return self._model
+
+    # -- data -------------------------------------------------------------------------------------
+    def command(self, effect_time: float, velocity: float) -> None:
+        """A command was sent that takes effect at `effect_time` [s] (the told frame)."""
+        commands = self._commands
+        if commands and commands[-1][1] == velocity:
+            return  # the same command again changes nothing
+        commands.append((effect_time, velocity))
+
+    def observe(self, time: float, position: float, speed: float) -> None:
+        """One odometry measurement at `time` [s] (the told frame: stamp minus the told sensor
+        latency) of position [m] and speed [m/s]."""
+        recent = self._recent
+        if recent and time <= recent[-1][0]:
+            return
+        recent.append((time, position, speed))
+        start = None
+        while len(recent) > 1 and recent[1][0] <= time - self._horizon:
+            recent.popleft()
+        if recent[0][0] <= time - self._horizon:
+            start = recent[0]
+        horizon_back = float(self._upper[0])
+        while len(self._commands) > 2 and self._commands[1][0] <= (self._data[0][0] if self._data else time) - 2.0:
+            self._commands.popleft()
+        if start is None or not self._commands or self._commands[0][0] > start[0] - horizon_back:
+            return  # no horizon yet, or commands we did not send were in effect
+        t0, s0, v0 = start
+        if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
+            return
+        self._data.append((t0, v0, time, speed - v0, position - s0, speed))
+        self._new += 1
+
+    def shift(self, offset: float) -> None:
+        """Move the position coordinate by `offset` [m] (a new goal's arc)."""
+        self._recent = deque((t, s + offset, v) for t, s, v in self._recent)
+
+    def forget_recent(self) -> None:
+        """The odometry jumped or was reset: no horizon may span it."""
+        self._recent.clear()
+
+    def step(self, *, full: bool) -> bool:
+        """Do one slice of fitting (at most BATCH candidates); True when a fit just finished.
+
+        full: the car stands, so there is time for the whole search (a grid of dead times x loop
+        speeds x kinds, then refinement of every parameter); otherwise a quick one (the dead
+        time and the loop's speed, two slices) that can still help the drive under way.
+        """
+        if self._fit is None:
+            enough = len(self._data) >= _MIN_HORIZONS
+            # Early on, every few new horizons matter; later a quick refit waits for more.
+            due = self._new >= min(max(self._fitted_on // 2, _MIN_HORIZONS), _REFIT_AFTER)
+            if not (enough and (due or (full and self._new > 0))):
+                return False
+            self._new = 0
+            self._fit = self._search(full=full)
+        try:
+            next(self._fit)
+        except StopIteration:
+            self._fit = None
+            return True
+        return False
+
+    # -- the fit ----------------------------------------------------------------------------------
+    def _search(self, *, full: bool) -> Iterator[None]:
+        data = np.array(self._data)[-(_FIT_HORIZONS if full else _QUICK_HORIZONS) :]
+        commands = np.array(self._commands)
+        noise_v = 2.0 * self.noise.speed_var(0.0) + 2.0 * (self.noise.speed_noise * data[:, 5]) ** 2
+        noise_s = np.full(len(data), 2.0 * self.noise.position_var)
+        # How well a horizon can be predicted at all: a model exact to a few percent of the change.
+        change = np.abs(data[:, 3])
+        noise_v = noise_v + (0.03 * change) ** 2
+        noise_s = noise_s + (0.03 * change * (data[:, 2] - data[:, 0])) ** 2 + (0.001 * np.abs(data[:, 4])) ** 2
+        margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
+        problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
+        told_cost = float(problem.cost(self._told[None, :])[0])
+        centre = self._best if self._fitted_on else self._told
+        offsets = np.linspace(self._lower[0], self._upper[0], 21 if full else 11)
+        grid = []
+        for offset in offsets:
+            for scale in (0.5, 0.7, 1.0, 1.4, 2.0) if full else (1.0,):
+                p = centre.copy()
+                p[0] = offset
+                p[1:3] += math.log(scale)
+                p[3] -= math.log(scale)
+                grid.append(p)
+            for kind in _kinds(centre):
+                kind[0] = offset
+                grid.append(kind)
+        grid.append(centre.copy())  # what is in use competes too: a fit never makes it worse
+        candidates = np.clip(np.array(grid), self._lower, self._upper)
+        costs = np.empty(len(candidates))
+        for i in range(0, len(candidates), BATCH):
+            costs[i : i + BATCH] = problem.cost(candidates[i : i + BATCH])
+            yield
+        best = candidates[int(np.argmin(costs))].copy()
+        best_cost = float(costs.min())
+        # Refinement: each parameter up and down by its step, a half and a quarter of it, the
+        # steps quartering each round (the quick fit refines the dead time and the loop's
+        # speed only: both constants and the rate together).
+        steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.3, 0.3, 0.7, 0.02])
+        moves = range(_N) if full else (0, 1)
+        for _ in range(4 if full else 2):
+            trial = []
+            for k in moves:
+                for size in (1.0, 0.5, 0.25, -0.25, -0.5, -1.0):
+                    p = best.copy()
+                    p[k] += size * steps[k]
+                    if k == 1 and not full:
+                        p[2] += size * steps[k]
+                        p[3] -= size * steps[k]
+                    trial.append(p)
+            trials = np.clip(np.array(trial), self._lower, self._upper)
+            trial_costs = problem.cost(trials)
+            i = int(np.argmin(trial_costs))
+            if trial_costs[i] < best_cost:
+                best, best_cost = trials[i].copy(), float(trial_costs[i])
+            steps *= 0.25
+            yield
+        n = len(data)
+        self._best = best
+        self._score_told = told_cost / n
+        self._score_learned = best_cost / n
+        self._fitted_on = n
+        self._model = None
+        self._active = self._score_told > _TOLD_OFF and best_cost < _BETTER * told_cost
+
+    def _informative(self, start: float, end: float, v0: float) -> bool:
+        """Does any model predict a change over (start, end]? (Not at rest, nor at a steady speed.)"""
+        in_effect = [u for t, u in self._commands if t <= end]
+        later = [u for t, u in self._commands if start < t <= end]
+        if later:
+            return True
+        return bool(in_effect) and abs(in_effect[-1] - v0) > 1e-6 * (1.0 + abs(v0))
+
+    def _as_loop(self, p: Array) -> SpeedLoop:
+        """The model of parameters `p`, clean: a rate limit when the lag is negligible, a rest
+        gain or an odometry gain only once evident."""
+        tau_up, tau_down, sat, rest, gain = (math.exp(float(x)) for x in p[1:])
+        rest = rest if rest < _REST_EVIDENT else 1.0
+        gain = gain if abs(gain - 1.0) > _GAIN_EVIDENT else 1.0
+        loop: SpeedLoop
+        if tau_up < RATE_LIMITED_TAU_S and tau_down < RATE_LIMITED_TAU_S and rest == 1.0:
+            loop = RateLimited(sat, max_command=self._max_command)
+        else:
+            loop = FirstOrder(tau_up, tau_down, sat, max_command=self._max_command, rest_gain=rest)
+        return loop if gain == 1.0 else Scaled(loop, gain)
+
+
+def _prior(loop: SpeedLoop, latency: Latency, period: float) -> tuple[Array, Array]:
+    """The told model as parameters, and how far each may plausibly be off (1 sigma)."""
+    gain = 1.0
+    if isinstance(loop, Scaled):
+        loop, gain = loop.inner, loop.gain
+    if isinstance(loop, FirstOrder):
+        tau_up, tau_down, sat, rest, tau_sd = loop.tau_up, loop.tau_down, loop.saturation, loop.rest_gain, _PRIOR_TAU
+    else:
+        sat = loop.accel if isinstance(loop, RateLimited) else 60.0
+        tau_up = tau_down = _RL_TAU_S
+        rest, tau_sd = 1.0, _PRIOR_TAU_NONE
+    mean = np.array(
+        [0.0, math.log(tau_up), math.log(tau_down), math.log(min(sat, 60.0)), math.log(rest), math.log(gain)]
+    )
+    dead = max(_PRIOR_DEAD * latency.total, period)
+    sd = np.array([dead, tau_sd, tau_sd, _PRIOR_SAT, _PRIOR_REST, _PRIOR_GAIN])
+    return mean, sd
+
+
+def _kinds(centre: Array) -> list[Array]:
+    """The other kinds of loop a car may have, near the told one: a rate limit at the told
+    saturation, and lags of 50, 150 and 300 ms."""
+    out = []
+    for tau in (_RL_TAU_S, 0.05, 0.15, 0.3):
+        p = centre.copy()
+        p[1] = p[2] = math.log(tau)
+        out.append(p)
+    return out
+
+
+def _first_order(tau_up: float, tau_down: float, saturation: float, rest_gain: float, max_command: float) -> FirstOrder:
+    """A FirstOrder without validation (the learner's values are bounded already)."""
+    loop = object.__new__(FirstOrder)
+    for name, value in (
+        ("tau_up", tau_up),
+        ("tau_down", tau_down),
+        ("saturation", saturation),
+        ("max_command", max_command),
+        ("rest_gain", rest_gain),
+        ("rest_speed", 0.05),
+    ):
+        object.__setattr__(loop, name, value)
+    return loop
+
+
+class _Problem:
+    """The data of one fit, and the score of candidate models on all of it at once.
+
+    data rows: (t0, v0, t1, dv, ds, v1): each horizon's start time [s] and speed [m/s], end
+    time, measured speed change and distance. commands rows: (effect time [s], velocity).
+    """
+
+    def __init__(
+        self,
+        data: Array,
+        commands: Array,
+        noise_v: Array,
+        noise_s: Array,
+        told: Array,
+        prior_sd: Array,
+        max_command: float,
+        margin: float,
+    ) -> None:
+        self.t0, self.v0, self.t1, self.dv, self.ds = data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4]
+        self.effect, self.velocity = commands[:, 0], commands[:, 1]
+        self.w_v, self.w_s = 1.0 / noise_v, 1.0 / noise_s
+        self.told, self.prior_w = told, 1.0 / prior_sd**2
+        self.max_command = max_command
+        spans = np.searchsorted(self.effect, self.t1 + margin, side="left") - np.searchsorted(
+            self.effect, self.t0 - margin, side="right"
+        )
+        self.segments = int(np.max(spans, initial=0)) + 2
+
+    def cost(self, candidates: Array) -> Array:
+        """Sum of squared normalized horizon errors plus the prior's cost, per candidate."""
+        c = candidates[:, :, None]  # (C, N, 1): broadcast over horizons
+        offset = c[:, 0]
+        tau_up, tau_down, sat, rest, gain = (np.exp(c[:, k]) for k in range(1, _N))
+        start = self.t0[None, :] - offset
+        end = self.t1[None, :] - offset
+        v = self.v0[None, :] / gain
+        dist = np.zeros_like(v)
+        effect, velocity = self.effect, self.velocity
+        m = len(effect)
+        index = np.searchsorted(effect, start + TIME_EPS, side="right") - 1
+        t = start
+        for k in range(self.segments):
+            i = index + k
+            u = np.where(i >= 0, velocity[np.clip(i, 0, m - 1)], v)
+            nxt = np.where(i + 1 < m, effect[np.clip(i + 1, 0, m - 1)], np.inf)
+            stop = np.minimum(nxt, end)
+            if k > 0:
+                t = np.maximum(t, effect[np.clip(i, 0, m - 1)])
+            dt = np.maximum(stop - t, 0.0)
+            if not np.any(dt > 0.0):
+                break
+            v, ds = _first_order_vec(
+                v, np.clip(u, -self.max_command, self.max_command), dt, tau_up, tau_down, sat, rest
+            )
+            dist = dist + ds
+            t = np.maximum(t, stop)
+        error_v = (gain * v - self.v0[None, :] - self.dv[None, :]) ** 2 * self.w_v[None, :]
+        error_s = (gain * dist - self.ds[None, :]) ** 2 * self.w_s[None, :]
+        data_cost = np.sum(error_v + error_s, axis=1)
+        prior_cost = np.sum((candidates - self.told[None, :]) ** 2 * self.prior_w[None, :], axis=1)
+        result: Array = data_cost + prior_cost
+        return result
+
+
+def _first_order_vec(
+    v: Array, u: Array, dt: Array, tau_up: Array, tau_down: Array, sat: Array, rest: Array
+) -> tuple[Array, Array]:
+    """`FirstOrder.propagate` over arrays (speeds, commands, durations and parameters
+    broadcast): the same segments (saturated slew, exponential, zero crossing, the slow regime
+    below 5 cm/s), as a fixed number of masked passes."""
+    v = np.array(np.broadcast_to(v, np.broadcast_shapes(v.shape, u.shape, dt.shape)), dtype=float)
+    u = np.broadcast_to(u, v.shape)
+    left = np.array(np.broadcast_to(dt, v.shape), dtype=float)
+    dist = np.zeros_like(v)
+    edge = 0.05
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(6):
+            act = left > 0.0
+            if not act.any():
+                break
+            gap = u - v
+            flat = act & (gap == 0.0)
+            dist = np.where(flat, dist + v * left, dist)
+            left = np.where(flat, 0.0, left)
+            act &= ~flat
+            probe = np.where(v != 0.0, v, gap)
+            speeding_up = (gap > 0.0) == (probe > 0.0)
+            tau = np.where(speeding_up, tau_up, tau_down)
+            slow = (np.abs(v) < edge) | ((np.abs(v) == edge) & ~speeding_up) | (u * v < 0.0)
+            tau = np.where(slow & (rest < 1.0), tau / rest, tau)
+            # the next speed where the law changes: zero (a crossing), or +-edge (slow regime)
+            bound = np.where(u * v < 0.0, 0.0, np.nan)
+            for b in (edge, -edge):
+                between = ((v < b) & (b < u)) | ((u < b) & (b < v))
+                closer = np.isnan(bound) | (np.abs(b - v) < np.abs(bound - v))
+                bound = np.where((rest < 1.0) & between & closer, b, bound)
+            saturated = np.abs(gap) > sat * tau * (1.0 + 1e-12)
+            knee = u - np.copysign(sat * tau, gap)
+            end_s = np.where(np.isnan(bound) | (np.abs(knee - v) <= np.abs(bound - v)), knee, bound)
+            need_s = np.abs(end_s - v) / sat
+            seg_s = np.minimum(left, need_s)
+            v_s = np.where((seg_s >= need_s) & (end_s == bound), end_s, v + np.copysign(sat * seg_s, gap))
+            t_bound = tau * np.log((v - u) / (bound - u))
+            hit = ~np.isnan(bound) & (t_bound <= left)
+            seg_e = np.where(hit, t_bound, left)
+            decay = np.exp(-seg_e / tau)
+            v_e = np.where(hit, bound, u + (v - u) * decay)
+            d_e = u * seg_e + (v - u) * tau * (1.0 - decay)
+            seg = np.where(saturated, seg_s, seg_e)
+            v_new = np.where(saturated, v_s, v_e)
+            d_new = np.where(saturated, 0.5 * (v + v_s) * seg_s, d_e)
+            v = np.where(act, v_new, v)
+            dist = np.where(act, dist + d_new, dist)
+            left = np.where(act, left - seg, left)
+        rest_left = left > 0.0  # only through floating-point corner cases: finish on the lag
+        decay = np.exp(-left / tau_up)
+        dist = np.where(rest_left, dist + u * left + (v - u) * tau_up * (1.0 - decay), dist)
+        v = np.where(rest_left, u + (v - u) * decay, v)
+    return v, dist
