@@ -117,6 +117,12 @@ def drive(
         ),
     ] = "f110nav",
     raw: Annotated[bool, typer.Option("--raw", help="f110nav on raw odometry (no state estimator).")] = False,
+    adapt: Annotated[
+        bool, typer.Option("--adapt/--no-adapt", help="f110nav learns the car's dead time and speed loop as it drives.")
+    ] = True,
+    learned: Annotated[
+        Path | None, typer.Option(help="Write what f110nav learned of the car as a car profile (.toml).")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
     position_noise: Annotated[
         float | None, typer.Option(help="Odometry position noise std [m].", rich_help_panel=_FAULTS)
@@ -197,7 +203,7 @@ def drive(
     recorder = _recorder(record)
     try:
         result = run_drive(
-            _controller(controller, limits, assumed, rate, car_model, raw=raw),
+            _controller(controller, limits, assumed, rate, car_model, raw=raw, adapt=adapt),
             car_model,
             distance=distance,
             curvature=curvature,
@@ -214,6 +220,9 @@ def drive(
     plot_note = ""
     if not no_plot:
         plot_note = _write_plot(result, limits, plot)
+    learned_note = ""
+    if learned is not None:
+        learned_note = _write_learned(result, car_model, learned)
     if as_json:
         summary = {"controller": controller, "car": car_model.name, **result.summary()}
         if not no_plot and not plot_note.startswith("plot skipped"):
@@ -223,8 +232,9 @@ def drive(
     from f110nav.report import summary_table
 
     console.print(summary_table(result, limits, title=f"{controller} on {car_model.name}: drive {distance:g} m"))
-    if plot_note:
-        console.print(plot_note)
+    for note in (plot_note, learned_note):
+        if note:
+            console.print(note, markup=False, highlight=False)
 
 
 @app.command()
@@ -497,6 +507,12 @@ def ros_nav(
     cpu: Annotated[
         int | None, typer.Option(help="Pin the node and its DDS threads to this CPU (lower, steadier latency).")
     ] = None,
+    adapt: Annotated[
+        bool, typer.Option("--adapt/--no-adapt", help="Learn the car's dead time and speed loop as it drives.")
+    ] = True,
+    learned: Annotated[
+        Path | None, typer.Option(help="On exit, write what was learned of the car as a car profile (.toml).")
+    ] = None,
 ) -> None:
     """The navigation node (extra arguments go to ROS, e.g. --ros-args -p wheelbase:=0.33)."""
     from f110nav.ros.nav_node import NavSettings, run_nav_node
@@ -507,7 +523,7 @@ def ros_nav(
         _config_error(error, car_file=True)
     settings = NavSettings.from_car(
         profile, drive=drive, max_speed=max_speed, max_accel=max_accel, max_decel=max_decel,
-        control_rate=rate, estimator=not raw,
+        control_rate=rate, estimator=not raw, adapt=adapt,
     )  # fmt: skip
     try:
         nav = settings.build(profile)
@@ -538,6 +554,7 @@ def ros_nav(
         record=None if record is None else str(record),
         maneuver=plan,
         cpu=cpu,
+        learned=None if learned is None else str(learned),
     )
 
 
@@ -586,8 +603,30 @@ def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | No
     return replace(car, latency=latency)
 
 
+def _write_learned(result: DriveResult, car: CarModel, path: Path) -> str:
+    """Write the learned model as a car profile; the line to print."""
+    from f110nav.sim.presets import car_to_toml, learned_car
+
+    if result.learned is None:
+        fail("--learned needs a controller that learns (f110nav with --adapt)")
+    profile = learned_car(car, result.learned)
+    description = result.learned.describe()
+    try:
+        path.write_text(car_to_toml(profile, description=description), encoding="utf-8")
+    except OSError as error:
+        fail(f"--learned: cannot write {path}: {error.strerror}")
+    return f"learned car profile written to {path}"
+
+
 def _controller(
-    name: str, limits: MotionLimits, latency: Latency, rate: float, car: CarModel, *, raw: bool = False
+    name: str,
+    limits: MotionLimits,
+    latency: Latency,
+    rate: float,
+    car: CarModel,
+    *,
+    raw: bool = False,
+    adapt: bool = True,
 ) -> Controller:
     if name == "f110nav" and raw:
         name = "f110nav-raw"
@@ -596,7 +635,7 @@ def _controller(
             load_ruckig()
         except ConfigError as error:
             fail(f"--controller ruckig needs {error.allowed}")
-    return make_controller(name, car=car, limits=limits, control_rate=rate, latency=latency)
+    return make_controller(name, car=car, limits=limits, control_rate=rate, latency=latency, adapt=adapt)
 
 
 def _with_faults(car: CarModel, *, odometry: dict[str, float | None], faults: dict[str, float | None]) -> CarModel:

@@ -15,12 +15,19 @@ CONTROLLERS = ("f110nav", "f110nav-raw", "seed-1.1", "seed-1.2", "ruckig")
 
 
 def make_controller(
-    name: str, *, car: CarModel, limits: MotionLimits, control_rate: float, latency: Latency | None = None
+    name: str,
+    *,
+    car: CarModel,
+    limits: MotionLimits,
+    control_rate: float,
+    latency: Latency | None = None,
+    adapt: bool = True,
 ) -> Controller:
-    """Controller `name` told `car`'s profile, `limits` and `latency` (default: the car's)."""
+    """Controller `name` told `car`'s profile, `limits` and `latency` (default: the car's);
+    `adapt`: f110nav learns the car while it drives."""
     assumed = car.latency if latency is None else latency
     if name in ("f110nav", "f110nav-raw"):
-        return navigation_for(car, limits, control_rate, latency=assumed, raw=name == "f110nav-raw")
+        return navigation_for(car, limits, control_rate, latency=assumed, raw=name == "f110nav-raw", adapt=adapt)
     if name == "seed-1.1":
         return SeedCheckpoint11(limits, assumed, control_rate=control_rate)
     if name == "seed-1.2":

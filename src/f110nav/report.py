@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from rich.markup import escape
 from rich.table import Table
 
 from f110nav.core.limits import MotionLimits
@@ -34,6 +35,19 @@ def summary_table(result: DriveResult, limits: MotionLimits, *, title: str = "dr
     violations = "; ".join(result.violations) if result.violations else ok
     table.add_row("limit violations", violations, "")
     table.add_row("completed", ok if result.completed else "[red]no: time limit reached[/red]", "")
+    if result.reanchors:
+        table.add_row("re-anchored on odometry jumps", str(result.reanchors), "see the plot")
+    if result.excess_time_s < 0.0:
+        table.add_row(
+            "T below T*",
+            "expected",
+            escape(
+                "limits hold per control period; within one, the car's speed loop changes speed faster "
+                "than max_accel (T* ramps at max_accel throughout)"
+            ),
+        )
+    if result.learned is not None:
+        table.add_row("learned", escape(result.learned.describe()), "")
     return table
 
 
@@ -49,7 +63,11 @@ def plot_drive(result: DriveResult, limits: MotionLimits, path: Path, *, title: 
     ctl = result.control
     fig, (ax_pos, ax_speed) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5), constrained_layout=True)
     ax_pos.plot(t, result.travel, label="actual (true)", color="C0", lw=2)
-    ax_pos.step(ctl.t, ctl.measured, where="post", label="odometry (controller)", color="C2", lw=1)
+    ax_pos.step(ctl.t, ctl.odometry, where="post", label="odometry", color="C2", lw=1)
+    ax_pos.step(ctl.t, ctl.measured, where="post", label="controller's estimate", color="C4", lw=1, alpha=0.7)
+    anchors = [ctl.t[i] for i in range(1, len(ctl.jumps)) if ctl.jumps[i] > ctl.jumps[i - 1]]
+    for k, when in enumerate(anchors):
+        ax_pos.axvline(when, color="C3", lw=1, ls="-.", label="re-anchored (odometry jump)" if k == 0 else None)
     ax_pos.plot(t, opt_pos, "--", label="optimal profile", color="C3", lw=1)
     ax_pos.axhline(result.distance, color="0.5", lw=0.8, ls=":")
     ax_pos.set_ylabel("travel along arc [m]")

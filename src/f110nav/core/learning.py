@@ -104,6 +104,19 @@ class LearnedModel:
     score_told: float
     score_learned: float
 
+    def as_dict(self) -> dict[str, object]:
+        """The JSON form (for `--json` and the status topic)."""
+        return {
+            "dead_time_s": self.dead_time,
+            "speed_loop": self.speed_loop.to_dict(),
+            "odometry_gain": self.odometry_gain,
+            "confidence": self.confidence,
+            "horizons": self.samples,
+            "active": self.active,
+            "score_told": self.score_told,
+            "score_learned": self.score_learned,
+        }
+
     def describe(self) -> str:
         """One line for a person."""
         loop = self.speed_loop.to_dict()
@@ -181,7 +194,7 @@ class CarLearner:
         """
         base = self.loop()
         confirmed = self._score_learned if self._active else self._score_told
-        if known or confirmed <= _CONFIRMED:
+        if known or (confirmed <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS):
             return base
         gain, inner = 1.0, base
         if isinstance(base, Scaled):
@@ -217,8 +230,8 @@ class CarLearner:
     def command(self, effect_time: float, velocity: float) -> None:
         """A command was sent that takes effect at `effect_time` [s] (the told frame)."""
         commands = self._commands
-        if commands and commands[-1][1] == velocity:
-            return  # the same command again changes nothing
+        if commands and abs(commands[-1][1] - velocity) <= 1e-9 * (1.0 + abs(velocity)):
+            return  # the same command again (to the last bits) changes nothing
         commands.append((effect_time, velocity))
 
     def observe(self, time: float, position: float, speed: float) -> None:
@@ -312,7 +325,7 @@ class CarLearner:
         # steps quartering each round (the quick fit refines the dead time and the loop's
         # speed only: both constants and the rate together).
         steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.3, 0.3, 0.7, 0.02])
-        moves = range(_N) if full else (0, 1)
+        moves = range(_N) if full else (0, 1, 2)
         for _ in range(4 if full else 2):
             trial = []
             for k in moves:
@@ -331,20 +344,29 @@ class CarLearner:
             steps *= 0.25
             yield
         n = len(data)
+        current_cost = float(problem.cost(self._best[None, :])[0]) if self._active else told_cost
+        self._model = None
+        self._fitted_on = n
+        if told_cost / n > _TOLD_OFF and best_cost < _BETTER * told_cost:
+            self._active = True  # the data show the told model is off, and the fit explains them
+        elif self._active and told_cost < _BETTER * current_cost:
+            self._active = False  # the told model explains these data clearly better: back to it
+        elif self._active and best_cost >= current_cost:
+            return  # data that tell the models apart no better than before: keep what is in use
         self._best = best
         self._score_told = told_cost / n
         self._score_learned = best_cost / n
-        self._fitted_on = n
-        self._model = None
-        self._active = self._score_told > _TOLD_OFF and best_cost < _BETTER * told_cost
 
     def _informative(self, start: float, end: float, v0: float) -> bool:
-        """Does any model predict a change over (start, end]? (Not at rest, nor at a steady speed.)"""
-        in_effect = [u for t, u in self._commands if t <= end]
-        later = [u for t, u in self._commands if start < t <= end]
-        if later:
-            return True
-        return bool(in_effect) and abs(in_effect[-1] - v0) > 1e-6 * (1.0 + abs(v0))
+        """Does any model predict a change over (start, end] that the odometry can see? (Not at
+        rest, nor at a steady speed that a lagging loop approaches by less than its noise.)"""
+        visible = 3.0 * math.sqrt(self.noise.speed_var(v0)) + 0.01 * abs(v0)
+        at_start = [u for t, u in self._commands if t <= start]
+        levels = [u for t, u in self._commands if start < t <= end]
+        levels = [at_start[-1], *levels] if at_start else levels
+        if not levels:
+            return False
+        return max(abs(u - v0) for u in levels) > visible or max(levels) - min(levels) > visible
 
     def _as_loop(self, p: Array) -> SpeedLoop:
         """The model of parameters `p`, clean: a rate limit when the lag is negligible, a rest
@@ -381,11 +403,13 @@ def _prior(loop: SpeedLoop, latency: Latency, period: float) -> tuple[Array, Arr
 
 def _kinds(centre: Array) -> list[Array]:
     """The other kinds of loop a car may have, near the told one: a rate limit at the told
-    saturation, and lags of 50, 150 and 300 ms."""
+    saturation, and lags of 50, 150 and 300 ms speeding up (braking in the told proportion)."""
     out = []
+    ratio = float(centre[2] - centre[1])
     for tau in (_RL_TAU_S, 0.05, 0.15, 0.3):
         p = centre.copy()
-        p[1] = p[2] = math.log(tau)
+        p[1] = math.log(tau)
+        p[2] = p[1] + (ratio if tau > _RL_TAU_S else 0.0)
         out.append(p)
     return out
 

@@ -99,6 +99,19 @@ class _Odometry:
     stamp: float  # s
 
 
+def learned_fields(status: NavStatus) -> dict[str, object]:
+    """The NavStatus message fields past the motion ones: raw odometry, re-anchorings and what
+    was learned (one dict for the ROS node and the recorder alike)."""
+    learned = status.learned
+    return {
+        "odometry_position": status.odometry_position,
+        "jumps": status.jumps,
+        "learned": "" if learned is None else learned.describe(),
+        "learned_dead_time": math.nan if learned is None or not learned.samples else learned.dead_time,
+        "learned_active": bool(learned is not None and learned.active),
+    }
+
+
 def validate_goal(distance: object, curvature: object, limits: MotionLimits) -> tuple[float, float]:
     """The goal as floats, or ConfigError naming `distance` or `curvature` and the range."""
     goal = require_range("distance", distance, low=-MAX_GOAL_DISTANCE_M, high=MAX_GOAL_DISTANCE_M, unit="m")

@@ -13,7 +13,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-from f110nav.core.navigation import DriveCommand, NavStatus
+from f110nav.core.navigation import DriveCommand, NavStatus, learned_fields
 from f110nav.logs.definitions import custom_msg_definitions
 from f110nav.sim.car import OdometryMsg
 
@@ -123,6 +123,7 @@ class DriveRecorder:
             command_velocity=float(command.velocity),
             done=status.done,
             rejected_odometry=status.rejected_odometry,
+            **learned_fields(status),
         )
         self._write("/nav/status", msg, now)
         if now - self._last_flush >= 0.25:  # a killed run keeps what was flushed

@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from f110nav.core.learning import LearnedModel
 from f110nav.core.limits import Latency, MotionLimits
-from f110nav.core.navigation import DriveCommand, Navigation, validate_goal
+from f110nav.core.navigation import DriveCommand, Navigation, learned_fields, validate_goal
 from f110nav.core.speed_loop import speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
 from f110nav.ros import configure_environment, odometry_qos, spin_until_signalled
@@ -50,6 +51,7 @@ class NavSettings:
     tolerance: float = 0.001
     odom_timeout: float = 0.25
     estimator: bool = True
+    adapt: bool = True  # learn the car's dead time and speed loop while driving
     drive: str = "amrl"
     trigger: str = "timer"  # "timer": run at control_rate; "odometry": run on every odometry message
     executor: str = "single"  # "single": SingleThreadedExecutor; "events": EventsExecutor (lower latency)
@@ -110,6 +112,7 @@ class NavSettings:
             odometry_scale=self.odometry_scale,
             tolerance=self.tolerance,
             odom_timeout=self.odom_timeout,
+            adapt=self.adapt,
         )
 
 
@@ -122,6 +125,7 @@ def run_nav_node(
     record: str | None = None,
     maneuver: tuple[Any, Any] | None = None,
     cpu: int | None = None,
+    learned: str | None = None,
 ) -> None:
     """Run the node until SIGINT/SIGTERM; publish a zero command before exiting.
 
@@ -129,6 +133,8 @@ def run_nav_node(
     speeds [m/s]) sent open loop from the first odometry on, instead of the controller (the
     identification manoeuvre); 0 after its end. `cpu`: pin the process to this CPU before DDS
     starts, so its threads too share one cache (benchmarks/ros_latency.py: p99 about half).
+    On exit the node prints what it learned of the car; `learned`: also write it there as a car
+    profile (.toml).
     """
     configure_environment()
     if cpu is not None:
@@ -148,10 +154,12 @@ def run_nav_node(
     finally:
         node.publish_zero()
         rclpy.spin_once(node, timeout_sec=0.05)  # let DDS send it
+        model = node.nav.learned
         node.destroy_node()
         rclpy.try_shutdown()
         if recorder is not None:
             recorder.close()
+        _report_learned(model, car, learned)
 
 
 def _make_node(
@@ -227,7 +235,9 @@ def _make_node(
                     self.get_logger().warning(f"odometry message dropped: {error}", throttle_duration_sec=1.0)
                     return
             self._odometry_arrived = self._now()
-            self.nav.update_odometry(odom.loc, odom.angle, odom.vel, odom.ang_vel, odom.stamp)
+            self.nav.update_odometry(
+                odom.loc, odom.angle, odom.vel, odom.ang_vel, odom.stamp, received=self._odometry_arrived
+            )
             if maneuver is not None and self._maneuver_start is None:
                 self._maneuver_start = self._odometry_arrived
             if self._pending_goal and self._goal is not None:
@@ -268,7 +278,7 @@ def _make_node(
             """One control step at node time `now` [s]; `answering`: the odometry stamp it answers
             (trigger=odometry). The command goes out first: status, warnings and the log after it.
             """
-            cmd = self.nav.run(now=now)
+            cmd = self.nav.run(now=now, learn=False)
             if maneuver is not None:
                 cmd = DriveCommand(self._maneuver_speed(now), 0.0)
                 self.nav.override_sent(cmd.velocity)
@@ -288,7 +298,10 @@ def _make_node(
             out.predicted_speed, out.distance_to_go = status.predicted_speed, status.distance_to_go
             out.command_velocity, out.done = cmd.velocity, status.done
             out.rejected_odometry = status.rejected_odometry
+            for name, value in learned_fields(status).items():
+                setattr(out, name, value)
             self.status_pub.publish(out)
+            self.nav.learn()  # after the command is out: a slice of fitting the car's model
 
         def _maneuver_speed(self, now: float) -> float:
             assert maneuver is not None
@@ -310,6 +323,19 @@ def _make_node(
             self.publish(0.0, self.nav.status.curvature, Stamp.of_seconds(self._now()))
 
     return NavNode()
+
+
+def _report_learned(model: LearnedModel | None, car: CarModel | None, path: str | None) -> None:
+    """Print what was learned of the car; with `path`, write it there as a car profile."""
+    if model is None:
+        return
+    print(model.describe(), flush=True)
+    if path is not None and model.samples:
+        from f110nav.sim.presets import car_to_toml, learned_car
+
+        profile = learned_car(car if car is not None else CarModel(), model)
+        Path(path).write_text(car_to_toml(profile, description=model.describe()), encoding="utf-8")
+        print(f"learned car profile written to {path}", flush=True)
 
 
 def _pin_process(cpu: int) -> None:

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from f110nav.core.learning import LearnedModel
 from f110nav.core.limits import MotionLimits, validate_control_rate
 from f110nav.core.navigation import Controller, DriveCommand, NavStatus
 from f110nav.core.profile import optimal_time
@@ -50,7 +51,9 @@ class ControlTrace:
     true_speed: list[float] = field(default_factory=list)  # m/s, the car's at the tick
     true_travel: list[float] = field(default_factory=list)  # m, the car's since the goal
     velocity: list[float] = field(default_factory=list)  # m/s commanded
-    measured: list[float] = field(default_factory=list)  # m, controller's odometry progress
+    measured: list[float] = field(default_factory=list)  # m, the controller's estimate of its progress
+    odometry: list[float] = field(default_factory=list)  # m, raw odometry progress (scale-corrected)
+    jumps: list[int] = field(default_factory=list)  # odometry jumps absorbed (re-anchorings) so far
     predicted: list[float] = field(default_factory=list)  # m at effect time
     predicted_speed: list[float] = field(default_factory=list)  # m/s at effect time
     phase: list[str] = field(default_factory=list)
@@ -63,7 +66,7 @@ class DriveResult:
     distance: float
     curvature: float
     final_error_m: float  # goal minus true travel
-    odometry_error_m: float  # goal minus the controller's odometry progress
+    odometry_error_m: float  # goal minus raw odometry travel (scale-corrected, never re-anchored)
     time_s: float  # when the car came to rest for good
     optimal_time_s: float  # T* from the limits
     max_speed_mps: float
@@ -77,6 +80,12 @@ class DriveResult:
     speed: NDArray[np.float64]
     travel: NDArray[np.float64]
     control: ControlTrace
+    learned: LearnedModel | None = None  # what the controller learned of the car, if it learns
+
+    @property
+    def reanchors(self) -> int:
+        """Odometry jumps the controller re-anchored on during the drive."""
+        return (self.control.jumps[-1] - self.control.jumps[0]) if self.control.jumps else 0
 
     @property
     def excess_time_s(self) -> float:
@@ -99,6 +108,8 @@ class DriveResult:
             "max_decel_mps2": self.max_decel_mps2,
             "violations": list(self.violations),
             "completed": self.completed,
+            "reanchors": self.reanchors,
+            "learned": None if self.learned is None else self.learned.as_dict(),
         }
 
 
@@ -205,6 +216,8 @@ def run_goals(
             trace.true_travel.append(sim.travel)
             trace.velocity.append(command.velocity)
             trace.measured.append(status.measured_position)
+            trace.odometry.append(status.odometry_position)
+            trace.jumps.append(status.jumps)
             trace.predicted.append(status.predicted_position)
             trace.predicted_speed.append(status.predicted_speed)
             trace.phase.append(status.phase.value)
@@ -217,9 +230,8 @@ def run_goals(
         assert start is not None
         last = index == len(goals) - 1
         end = math.inf if last else now
-        results.append(
-            _measure(sim, trace, distance, curvature, limits, t_star, start, end, completed=done_at is not None)
-        )
+        result = _measure(sim, trace, distance, curvature, limits, t_star, start, end, completed=done_at is not None)
+        results.append(replace(result, learned=controller.status.learned))
     return results
 
 
@@ -263,7 +275,7 @@ def _measure(
     peak_speed, peak_accel, peak_decel, violations = _check_limits(
         speed, np.asarray(control.true_speed), np.asarray(control.t), limits
     )
-    odometry_error = distance - control.measured[-1] if control.measured else distance
+    odometry_error = distance - control.odometry[-1] if control.odometry else distance
     period = float(np.median(np.diff(control.t))) if len(control.t) > 1 else 0.0
     return DriveResult(
         distance=distance,

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from f110nav.core.estimator import EstimatorConfig
+from f110nav.core.learning import LearnedModel
 from f110nav.core.limits import Latency, MotionLimits
 from f110nav.core.navigation import Navigation
 from f110nav.core.speed_loop import RateLimited, speed_loop_from_dict
@@ -132,6 +133,21 @@ def _read(name_or_path: str) -> tuple[str, str]:
     return preset.read_text(encoding="utf-8"), name_or_path
 
 
+def learned_car(car: CarModel, learned: LearnedModel) -> CarModel:
+    """`car` with what a Navigation learned of it: the dead time (the sensor latency kept, the
+    rest actuation), the speed loop, and an odometry gain as the odometry's scale error (the
+    speed loop is taken to follow its commands; `identify --true-distance` tells for sure)."""
+    total = max(learned.dead_time, 0.0)
+    sensor = min(car.latency.sensor, total)
+    odometry = replace(car.odometry, scale_error=(1.0 + car.odometry.scale_error) * learned.odometry_gain - 1.0)
+    return car.with_changes(
+        name=f"{car.name}-learned",
+        latency=Latency(sensor=sensor, actuation=total - sensor),
+        speed_loop=learned.speed_loop.with_max_command(math.inf),
+        odometry=odometry,
+    )
+
+
 def estimator_config_for(car: CarModel) -> EstimatorConfig:
     """What a car profile says about its odometry noise, as the estimator's assumptions.
 
@@ -161,6 +177,7 @@ def navigation_for(
     `latency` overrides the profile's (a controller that believes other values); `raw=True`
     drives on raw odometry instead of the estimator. Other keywords go to Navigation.
     """
+    options.setdefault("command_timeout", car.command_timeout)
     return Navigation(
         limits=limits,
         latency=car.latency if latency is None else latency,

@@ -11,3 +11,8 @@ float64 distance_to_go       # m
 float64 command_velocity     # m/s, sent this period
 bool done
 uint32 rejected_odometry
+float64 odometry_position    # m along the arc as raw odometry says (scale-corrected, never re-anchored)
+uint32 jumps                 # odometry jumps re-anchored on so far
+string learned               # what the controller learned of the car, one line (empty: not learning)
+float64 learned_dead_time    # s, the learned total dead time (nan: nothing learned yet)
+bool learned_active          # the learned model is the one in use
