@@ -140,8 +140,19 @@ def run_nav_node(
     recorder = None
     if record:
         from f110nav.logs.recorder import DriveRecorder
+        from f110nav.logs.settings import DriveSettings
 
-        recorder = DriveRecorder(record, epoch=0.0)
+        told = CarModel() if car is None else car
+        drive_settings = DriveSettings(
+            source="ros nav",
+            controller="manoeuvre" if maneuver is not None else ("f110nav" if settings.estimator else "f110nav-raw"),
+            car=told,
+            control_rate=settings.control_rate,
+            limits=MotionLimits(settings.max_speed, settings.max_accel, settings.max_decel, settings.max_curvature),
+            latency=Latency(settings.sensor_latency, settings.actuation_latency),
+            goal=goal,
+        )
+        recorder = DriveRecorder(record, epoch=0.0, metadata=drive_settings.to_metadata())
     node = _make_node(settings, goal, car, recorder, maneuver)
     try:
         spin_until_signalled(node, events=settings.executor == "events")
@@ -191,6 +202,16 @@ def _make_node(
             self._odometry_arrived = -math.inf  # node time [s] of the newest odometry message
             self._pending_goal = goal is not None
             self._maneuver_start: float | None = None
+            self._unlogged: list[OdometryMsg | tuple[float, float]] = []  # odometry and goals, in order
+
+        def _log_inputs(self) -> None:
+            """Record the odometry and goals the controller got since the last record, in order."""
+            for item in self._unlogged:
+                if isinstance(item, OdometryMsg):
+                    recorder.odometry(item)
+                else:
+                    recorder.goal(*item)
+            self._unlogged.clear()
 
         def _read_parameters(self, base: NavSettings) -> NavSettings:
             values = {name: self.get_parameter(name).value for name in vars(base)}
@@ -228,16 +249,17 @@ def _make_node(
                     return
             self._odometry_arrived = self._now()
             self.nav.update_odometry(odom.loc, odom.angle, odom.vel, odom.ang_vel, odom.stamp)
+            if recorder is not None:
+                self._unlogged.append(odom)
             if maneuver is not None and self._maneuver_start is None:
                 self._maneuver_start = self._odometry_arrived
             if self._pending_goal and self._goal is not None:
-                self.nav.set_goal(*self._goal)
-                self._pending_goal = False
+                self._set_goal(self._goal)
             if self.settings.trigger == "odometry":
                 # The command answers this message: its header carries the odometry stamp.
                 self._control(self._odometry_arrived, answering=stamp)
             if recorder is not None:
-                recorder.odometry(odom)
+                self._log_inputs()
 
         def _on_goal(self, msg: Any) -> None:
             try:
@@ -245,9 +267,16 @@ def _make_node(
             except ConfigError as error:
                 self.get_logger().warning(f"goal rejected: {error}")
                 return
-            self._goal = (float(msg.distance), float(msg.curvature))
-            self.nav.set_goal(*self._goal)
+            self._set_goal((float(msg.distance), float(msg.curvature)))
+            if recorder is not None:
+                self._log_inputs()
+
+        def _set_goal(self, goal: tuple[float, float]) -> None:
+            self._goal = goal
+            self.nav.set_goal(*goal)
             self._pending_goal = False
+            if recorder is not None:
+                self._unlogged.append(goal)
 
         def _on_timer(self) -> None:
             """The control step (trigger=timer); with trigger=odometry the watchdog: once odometry
@@ -278,6 +307,7 @@ def _make_node(
                 self._warned_stale = now
                 self.get_logger().warning(f"commanding 0: {status.reason}")
             if recorder is not None:
+                self._log_inputs()  # what the controller got before this command, then the command
                 recorder.command(now, cmd)
                 recorder.status(now, status, cmd)
             out = f110nav_msgs.msg.NavStatus()
