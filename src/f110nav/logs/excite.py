@@ -21,12 +21,14 @@ def run_excitation(
     odom_t: list[float] = []
     odom_v: list[float] = []
     odom_xy: list[tuple[float, float]] = []
+    odom_theta: list[float] = []
     for t, v in zip(times, speeds, strict=True):
         sim.advance_to(float(t))
         for msg in sim.take_odometry(float(t)):
             odom_t.append(msg.stamp)
             odom_v.append(msg.vel[0])
             odom_xy.append(msg.loc)
+            odom_theta.append(msg.angle)
             if observer is not None:
                 observer.odometry(msg)
         command = DriveCommand(float(v), 0.0)
@@ -43,8 +45,14 @@ def run_excitation(
         odom_t.append(msg.stamp)
         odom_v.append(msg.vel[0])
         odom_xy.append(msg.loc)
+        odom_theta.append(msg.angle)
         if observer is not None:
             observer.odometry(msg)
     return SpeedLog(
-        times.astype(float), speeds.astype(float), np.asarray(odom_t), np.asarray(odom_v), np.asarray(odom_xy)
+        times.astype(float),
+        speeds.astype(float),
+        np.asarray(odom_t),
+        np.asarray(odom_v),
+        np.asarray(odom_xy),
+        np.asarray(odom_theta),
     )
