@@ -5,14 +5,16 @@ Bad values end in one line naming the option and its allowed range, exit code 2,
 
 from __future__ import annotations
 
-import itertools
 import json
 import logging
+import math
 import os
 import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn
 
 import numpy as np
 import typer
@@ -28,7 +30,9 @@ from f110nav.sim.closed_loop import DriveResult, run_drive
 from f110nav.sim.presets import load_car, navigation_for
 
 if TYPE_CHECKING:
+    from f110nav.logs.identify import Identification, Problem
     from f110nav.logs.recorder import DriveRecorder
+    from f110nav.logs.settings import DriveSettings
 
 app = typer.Typer(
     help="Time-optimal 1-D driving for F1/10 cars: simulate, benchmark, run on ROS 2.",
@@ -194,23 +198,29 @@ def drive(
         )
     except ConfigError as error:
         _config_error(error, assumed=True)
-    recorder = _recorder(record)
-    try:
-        result = run_drive(
-            _controller(controller, limits, assumed, rate, car_model, raw=raw),
-            car_model,
-            distance=distance,
-            curvature=curvature,
-            limits=limits,
-            control_rate=rate,
-            seed=seed,
-            observer=recorder,
-        )
-    except ConfigError as error:
-        _config_error(error)
-    finally:  # also on Ctrl-C: the file is closed and readable
+    drive_controller = _controller(controller, limits, assumed, rate, car_model, raw=raw)
+    recorder = _recorder(record, lambda settings: settings(
+        source="drive", controller="f110nav-raw" if raw and controller == "f110nav" else controller,
+        car=car_model, control_rate=rate, limits=limits, latency=assumed, goal=(distance, curvature), seed=seed,
+    ))  # fmt: skip
+    with _recording(recorder):
         if recorder is not None:
-            recorder.close()
+            from f110nav.logs.recorder import GoalRecorder
+
+            drive_controller = GoalRecorder(drive_controller, recorder)
+        try:
+            result = run_drive(
+                drive_controller,
+                car_model,
+                distance=distance,
+                curvature=curvature,
+                limits=limits,
+                control_rate=rate,
+                seed=seed,
+                observer=recorder,
+            )
+        except ConfigError as error:
+            _config_error(error)
     plot_note = ""
     if not no_plot:
         plot_note = _write_plot(result, limits, plot)
@@ -257,12 +267,13 @@ def excite(
         profile = load_car(car)
     except ConfigError as error:
         _config_error(error, car_file=True)
-    recorder = _recorder(simulate)
-    try:
+    recorder = _recorder(
+        simulate,
+        lambda settings: settings(source="excite", controller="manoeuvre", car=profile, control_rate=rate, seed=seed),
+        option="--simulate",
+    )
+    with _recording(recorder):
         run_excitation(profile, seed=seed, rate=rate, observer=recorder)
-    finally:
-        if recorder is not None:
-            recorder.close()
     console.print(f"simulated on {profile.name}: log recorded to {simulate}")
 
 
@@ -274,37 +285,78 @@ def identify(
         float | None, typer.Option(help="The distance the car really drove [m] (measured): gives the odometry scale.")
     ] = None,
     plot: Annotated[Path | None, typer.Option(help="Plot of measured vs model speed (PNG/SVG/PDF).")] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Write the profile although a check failed (units, residual, bound, excitation; non-finite "
+            "messages are then left out): the problems become warnings.",
+        ),
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
 ) -> None:
-    """Identify dead time, speed loop and odometry scale from one excitation log."""
-    from f110nav.logs.identify import IdentificationError, model_speed
+    """Identify dead time, speed loop, odometry rate, noise and scale from one excitation log.
+
+    Refused (exit 2, one line naming each problem, no profile written) unless --force: non-finite
+    values, implausible units, a residual far above the odometry noise, parameters at their
+    bounds, parameters the manoeuvre did not excite.
+    """
+    from f110nav.logs.identify import IdentificationError, Problem, check_units, model_speed
     from f110nav.logs.identify import identify as fit
-    from f110nav.logs.io import LogError, read_speed_log
-    from f110nav.sim.presets import car_to_toml
+    from f110nav.logs.io import LogError, read_drive_log
+    from f110nav.logs.settings import car_profile_toml
+
+    report: dict[str, Any] = {"log": str(log), "written": None, "forced": force, "problems": [], "notes": []}
+
+    def refuse(problems: list[Problem], *, forceable: bool = True) -> None:
+        report["problems"] = [{"gate": p.gate, "message": p.message} for p in problems]
+        if force and forceable:
+            for problem in problems:
+                _warn(f"{problem} (--force: continuing)")
+            return
+        if as_json:
+            print(json.dumps(report))
+        hint = " (--force writes a profile anyway)" if forceable else ""
+        fail(f"cannot identify from {log}: " + "; ".join(map(str, problems)) + hint)
 
     try:
-        speed_log = read_speed_log(log)
+        drive_log = read_drive_log(log)
+    except LogError as error:
+        refuse([Problem("log", str(error))], forceable=False)
+        raise AssertionError("unreachable") from error
+    notes = list(drive_log.notes)
+    if drive_log.unordered_odometry:
+        notes.append(f"{drive_log.unordered_odometry} duplicated or out-of-order odometry messages left out")
+    report["notes"] = notes
+    for note in notes:
+        _warn(note)
+    if drive_log.dropped:
+        refuse([Problem("non_finite", "; ".join(drive_log.dropped))])
+    speed_log = drive_log.speed_log()
+    if units := check_units(speed_log):
+        refuse(units)
+    try:
         result = fit(speed_log, true_distance=true_distance)
-    except (LogError, IdentificationError) as error:
-        fail(f"cannot identify from {log}: {error}")
+    except IdentificationError as error:
+        refuse([Problem("log", str(error))], forceable=False)
+        raise AssertionError("unreachable") from error
     except ConfigError as error:
         fail(str(error))
+    report.update(_identification_json(result))
+    if gates := [p for p in result.problems if p.gate != "units"]:
+        refuse(gates)
+    report["problems"] = [{"gate": p.gate, "message": p.message} for p in result.problems]
     car_model = result.car(name=f"identified from {log.name}")
-    out.write_text(car_to_toml(car_model, description=f"identified by f110nav from {log.name}"))
-    from rich.table import Table
-
-    table = Table(title=f"identified from {log}")
-    table.add_column("quantity")
-    table.add_column("value", justify="right")
-    table.add_row("dead time (sensor + actuation)", f"{result.dead_time * 1000:.1f} ms")
-    for key, value in result.speed_loop.to_dict().items():
-        table.add_row(f"speed loop {key}", str(value) if isinstance(value, str) else f"{value:.4g}")
-    table.add_row("odometry scale", f"{result.odometry_scale:.4f}" + ("" if true_distance else " (no --true-distance)"))
-    table.add_row("odometry speed / model speed", f"{result.speed_gain:.4f}")
-    for name, rms in result.alternatives.items():
-        table.add_row(f"rms speed residual, {name}", f"{rms * 1000:.2f} mm/s")
-    table.add_row("odometry samples", str(result.samples))
-    console.print(table)
-    console.print(f"car profile written to {out}")
+    try:
+        out.write_text(car_profile_toml(car_model, description=f"identified by f110nav from {log.name}"))
+    except OSError as error:
+        fail(f"--out {str(out)!r} cannot be written: {error.strerror}")
+    report["written"] = str(out)
+    if as_json:
+        print(json.dumps(report))
+    else:
+        console.print(_identification_table(result, log, true_distance is not None))
+        console.print(f"car profile written to {out}")
     if plot is not None:
         import matplotlib
 
@@ -323,61 +375,182 @@ def identify(
         ax.legend()
         fig.savefig(plot, dpi=110)
         plt.close(fig)
-        console.print(f"fit plot written to {plot}")
+        if not as_json:
+            console.print(f"fit plot written to {plot}")
+
+
+def _identification_json(result: Identification) -> dict[str, Any]:
+    def finite(value: float) -> float | None:
+        return value if math.isfinite(value) else None
+
+    odometry = result.odometry
+    return {
+        "dead_time_s": result.dead_time,
+        "speed_loop": result.speed_loop.to_dict(),
+        "speed_gain": result.speed_gain,
+        "odometry_scale": result.odometry_scale,
+        "rms_error_mps": result.rms_error,
+        "alternatives_rms_mps": result.alternatives,
+        "samples": result.samples,
+        "odometry": None if odometry is None else vars(odometry),
+        "standard_error": {name: finite(value) for name, value in result.uncertainty.items()},
+        "residual_z_rms": result.residual_z_rms,
+        "outlier_share": result.outlier_share,
+    }
+
+
+def _identification_table(result: Identification, log: Path, measured_scale: bool) -> Any:
+    from rich.table import Table
+
+    table = Table(title=f"identified from {log}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_column("standard error", justify="right")
+    errors = result.uncertainty
+
+    def relative(name: str) -> str:
+        return f"{errors[name] * 100:.2g} %" if name in errors else ""
+
+    dead = errors.get("dead", math.nan)
+    table.add_row("dead time (sensor + actuation)", f"{result.dead_time * 1000:.1f} ms", f"{dead * 1000:.2g} ms")
+    for key, value in result.speed_loop.to_dict().items():
+        table.add_row(f"speed loop {key}", str(value) if isinstance(value, str) else f"{value:.4g}", relative(key))
+    table.add_row(
+        "odometry scale", f"{result.odometry_scale:.4f}" + ("" if measured_scale else " (no --true-distance)")
+    )
+    table.add_row("odometry speed / model speed", f"{result.speed_gain:.4f}")
+    if result.odometry is not None:
+        odo = result.odometry
+        table.add_row("odometry rate", f"{odo.rate:g} Hz")
+        table.add_row("odometry position noise", f"{odo.position_noise * 1000:.3g} mm")
+        table.add_row("odometry heading noise", f"{odo.heading_noise:.3g} rad")
+        table.add_row("odometry speed noise (relative)", f"{odo.speed_noise * 100:.3g} %")
+        table.add_row("odometry stamp jitter", f"{odo.stamp_jitter * 1000:.3g} ms")
+    for name, rms in result.alternatives.items():
+        table.add_row(f"rms speed residual, {name}", f"{rms * 1000:.2f} mm/s")
+    table.add_row("residual / expected noise (rms per sample)", f"{result.residual_z_rms:.2f}")
+    table.add_row("odometry samples", str(result.samples))
+    return table
 
 
 @app.command()
 def replay(
     log: Annotated[Path, typer.Argument(help="A drive log: .mcap, a rosbag2 folder, a ROS 1 .bag or .csv.")],
     goal: Annotated[
-        float | None, typer.Option(help="The goal [m] (default: the distance the log's odometry moved).")
+        float | None,
+        typer.Option(help="The goal [m] (default: the log's, else the distance its odometry moved)."),
     ] = None,
-    curvature: Annotated[float, typer.Option(help="Arc curvature of the goal [1/m].")] = 0.0,
-    car: Annotated[str, typer.Option(help="Car profile the controller is told (preset or .toml).")] = "ut-automata",
-    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s].")] = 1.0,
-    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2].")] = 4.0,
-    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2].")] = 4.0,
+    curvature: Annotated[
+        float | None, typer.Option(help="Arc curvature of the goal [1/m] (default: the log's, else 0).")
+    ] = None,
+    car: Annotated[
+        str | None,
+        typer.Option(help="Car profile the controller is told (default: the recording's, else ut-automata)."),
+    ] = None,
+    max_speed: Annotated[
+        float | None, typer.Option(help="Speed limit [m/s] (default: the recording's, else 1).")
+    ] = None,
+    max_accel: Annotated[
+        float | None, typer.Option(help="Acceleration limit [m/s^2] (default: the recording's, else 4).")
+    ] = None,
+    max_decel: Annotated[
+        float | None, typer.Option(help="Deceleration limit [m/s^2] (default: the recording's, else 4).")
+    ] = None,
+    rate: Annotated[
+        float | None,
+        typer.Option(help="Control rate [Hz] (default: the recording's, else from the command intervals)."),
+    ] = None,
     plot: Annotated[Path | None, typer.Option(help="Plot of would-have-commanded vs sent.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
 ) -> None:
-    """Run f110nav on a log's recorded odometry: what it would have commanded vs what was sent."""
+    """Re-run f110nav on a log: goals, odometry and commands in the log's order; would-command vs sent.
+
+    On an f110nav recording the controller is rebuilt from the recording's settings (car
+    profile, limits, rate, assumed latency; each overridable), so the commands come out
+    bit-identical. Duplicated or out-of-order odometry is left for the controller to reject.
+    """
     from f110nav.logs.io import LogError, read_drive_log
     from f110nav.logs.replay import logged_travel
     from f110nav.logs.replay import replay as run_replay
+    from f110nav.logs.settings import DriveSettings
 
     try:
         drive_log = read_drive_log(log)
     except LogError as error:
         fail(f"cannot replay {log}: {error}")
-    if len(drive_log.odometry) < 2:
-        fail(f"cannot replay {log}: it has {len(drive_log.odometry)} odometry message(s)")
-    stamps = [m.stamp for m in drive_log.odometry]
-    if any(b <= a for a, b in itertools.pairwise(stamps)):
-        fail(f"cannot replay {log}: odometry stamps are not increasing (out of order or duplicated)")
+    for note in (*drive_log.notes, *drive_log.dropped):
+        _warn(note)
     try:
-        profile = load_car(car)
+        settings = DriveSettings.from_metadata(drive_log.metadata, where=str(log))
+        profile = settings.car if car is None and settings is not None else load_car(car or "ut-automata")
     except ConfigError as error:
         _config_error(error, car_file=True)
+    logged = settings.limits if settings is not None else None
+    latency = settings.latency if settings is not None and car is None else None  # --car: its latency
     try:
-        limits = MotionLimits(max_speed, max_accel, max_decel, max_curvature=profile.max_curvature)
-        target = logged_travel(drive_log) if goal is None else goal
-        validate_goal(target, curvature, limits)
-        rate = 1.0 / float(np.median(np.diff(drive_log.command_time))) if drive_log.command_time.size > 1 else 20.0
-        nav = navigation_for(profile, limits, min(rate, 1000.0))
-        result = run_replay(drive_log, nav, goal=target, curvature=curvature)
+        limits = MotionLimits(
+            _given(max_speed, None if logged is None else logged.max_speed, 1.0),
+            _given(max_accel, None if logged is None else logged.max_accel, 4.0),
+            _given(max_decel, None if logged is None else logged.max_decel, 4.0),
+            max_curvature=profile.max_curvature,
+        )
+        intervals = np.diff(drive_log.command_time)
+        measured_rate = 1.0 / float(np.median(intervals)) if intervals.size and np.median(intervals) > 0 else 20.0
+        control_rate = _given(rate, None if settings is None else settings.control_rate, min(measured_rate, 1000.0))
+        logged_goal = drive_log.goals[0] if drive_log.goals else (settings.goal if settings else None)
+        goal_source = drive_log.goal_source or ("the recording's metadata" if logged_goal else "odometry travel")
+        base_goal = logged_goal or (logged_travel(drive_log), 0.0)
+        override: tuple[float, float] | None = None
+        if goal is not None or curvature is not None or not drive_log.goals:
+            override = (_given(goal, base_goal[0], 0.0), _given(curvature, base_goal[1], 0.0))
+            validate_goal(*override, limits)
+            if goal is not None or curvature is not None:
+                goal_source = "options"
+        for later in drive_log.goals[override is not None :]:
+            validate_goal(*later, limits)
+        raw = settings is not None and settings.controller == "f110nav-raw"
+        nav = navigation_for(profile, limits, control_rate, latency=latency, raw=raw)
+        with _rejections_counted_not_logged():
+            result = run_replay(drive_log, nav, goal=override)
     except ConfigError as error:
         _config_error(error)
-    from rich.table import Table
+    summary = {
+        "log": str(log),
+        "settings": "recording" if settings is not None else "options and defaults",
+        "goal_m": result.goal,
+        "curvature_per_m": result.goals[0][1] if result.goals else 0.0,
+        "goal_source": goal_source,
+        "goals": len(result.goals),
+        "control_rate_hz": control_rate,
+        "commands": int(result.time.size),
+        "identical": result.identical,
+        "rms_difference_mps": result.rms_difference,
+        "max_difference_mps": result.max_difference,
+        "rejected_odometry": result.rejected_odometry,
+        "dropped": list(drive_log.dropped),
+        "notes": list(drive_log.notes),
+        "last_phase": result.phases[-1] if result.phases else "",
+    }
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        from rich.table import Table
 
-    table = Table(title=f"replay of {log}")
-    table.add_column("quantity")
-    table.add_column("value", justify="right")
-    table.add_row("goal", f"{target:.4f} m")
-    table.add_row("commands compared", str(result.time.size))
-    table.add_row("rms (would - sent)", f"{result.rms_difference:.4f} m/s")
-    table.add_row("max |would - sent|", f"{result.max_difference:.4f} m/s")
-    table.add_row("peak sent / would", f"{np.max(np.abs(result.sent)):.3f} / {np.max(np.abs(result.would)):.3f} m/s")
-    table.add_row("last phase", result.phases[-1] if result.phases else "-")
-    console.print(table)
+        table = Table(title=f"replay of {log}")
+        table.add_column("quantity")
+        table.add_column("value", justify="right")
+        table.add_row("controller settings from", str(summary["settings"]))
+        table.add_row("goal", f"{result.goal:.4f} m at {summary['curvature_per_m']:g} 1/m (from {goal_source})")
+        table.add_row("commands compared", str(result.time.size))
+        table.add_row("identical (bit for bit)", f"{result.identical} of {result.time.size}")
+        table.add_row("rms (would - sent)", f"{result.rms_difference:.4f} m/s")
+        table.add_row("max |would - sent|", f"{result.max_difference:.4f} m/s")
+        sent_peak = np.max(np.abs(result.sent)) if result.sent.size else 0.0
+        would_peak = np.max(np.abs(result.would)) if result.would.size else 0.0
+        table.add_row("peak sent / would", f"{sent_peak:.3f} / {would_peak:.3f} m/s")
+        table.add_row("odometry rejected by the controller", str(result.rejected_odometry))
+        table.add_row("last phase", result.phases[-1] if result.phases else "-")
+        console.print(table)
     if plot is not None:
         import matplotlib
 
@@ -392,7 +565,56 @@ def replay(
         ax.legend()
         fig.savefig(plot, dpi=110)
         plt.close(fig)
-        console.print(f"plot written to {plot}")
+        if not as_json:
+            console.print(f"plot written to {plot}")
+
+
+@contextmanager
+def _rejections_counted_not_logged() -> Iterator[None]:
+    """The controller's one warning per rejected odometry message, left out (replay counts them)."""
+
+    def keep(record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("rejected ")
+
+    handlers = logging.getLogger().handlers
+    for handler in handlers:
+        handler.addFilter(keep)
+    try:
+        yield
+    finally:
+        for handler in handlers:
+            handler.removeFilter(keep)
+
+
+def _given(option: float | None, logged: float | None, default: float) -> float:
+    """The option if given, else the log's value, else the default."""
+    return option if option is not None else (logged if logged is not None else default)
+
+
+logs_app = typer.Typer(help="Log tools: recover a recording that was never closed.", no_args_is_help=True)
+app.add_typer(logs_app, name="logs")
+
+
+@logs_app.command("recover")
+def logs_recover(
+    broken: Annotated[Path, typer.Argument(help="An MCAP file that was never closed (a killed recording).")],
+    fixed: Annotated[Path, typer.Argument(help="Where to write the recovered, closed MCAP file.")],
+) -> None:
+    """Copy every whole message of BROKEN into FIXED, a closed MCAP file every reader opens."""
+    from f110nav.logs.recover import RecoveryError, recover
+
+    if not broken.is_file():
+        fail(f"BROKEN {str(broken)!r} is not a file")
+    if fixed.exists() and fixed.resolve() == broken.resolve():
+        fail("FIXED must be another file than BROKEN")
+    try:
+        found = recover(broken, fixed)
+    except RecoveryError as error:
+        fail(str(error))
+    except OSError as error:
+        fail(f"cannot recover {broken} into {fixed}: {error.strerror}")
+    per_topic = ", ".join(f"{topic} {n}" for topic, n in found.messages.items())
+    console.print(f"{found.describe(broken)}\n{fixed}: {found.message_count} messages ({per_topic or 'none'})")
 
 
 _SWEEP_CAPTION = "viol.: drives with a limit violation; over.: passed the goal by > 1 mm; done: controller finished"
@@ -561,19 +783,50 @@ def ros_sim(
     run_sim_node(profile, seed=seed, wheelbase=wheelbase, sim_time=sim_time, args=["f110nav", *ctx.args])
 
 
-def _recorder(path: Path | None) -> DriveRecorder | None:
+def _recorder(
+    path: Path | None, settings: Callable[[type[DriveSettings]], DriveSettings], *, option: str = "--record"
+) -> DriveRecorder | None:
+    """A signal-safe recorder for `path` (None: no recording) with the drive's settings."""
     if path is None:
         return None
     if path.suffix != ".mcap":
-        fail(f"--record must end in .mcap, got {str(path)!r}")
+        fail(f"{option} must end in .mcap, got {str(path)!r}")
     try:
         from f110nav.logs.recorder import DriveRecorder
+        from f110nav.logs.settings import DriveSettings
     except ImportError:
-        fail("--record needs rosbags and mcap: pip install 'f110nav[logs]'")
+        fail(f"{option} needs rosbags and mcap: pip install 'f110nav[logs]'")
     try:
-        return DriveRecorder(path)
+        return DriveRecorder(path, metadata=settings(DriveSettings).to_metadata())
+    except ImportError:
+        fail(f"{option} needs rosbags and mcap: pip install 'f110nav[logs]'")
     except OSError as error:
-        fail(f"--record {str(path)!r} cannot be written: {error.strerror}")
+        fail(f"{option} {str(path)!r} cannot be written: {error.strerror}")
+
+
+@contextmanager
+def _recording(recorder: DriveRecorder | None) -> Iterator[None]:
+    """Close `recorder` however the block ends; on SIGINT / SIGTERM (deferred by the recorder
+    until the record being written is whole) say what the file holds and exit 128 + signal."""
+    from f110nav.logs.recorder import RecordingStopped
+
+    try:
+        yield
+    except RecordingStopped as stop:
+        if recorder is None:
+            raise
+        recorder.close()
+        err_console.print(
+            f"interrupted by {stop}: recording closed, {recorder.summary()}", highlight=False, soft_wrap=True
+        )
+        raise typer.Exit(code=128 + stop.signum) from None
+    finally:
+        if recorder is not None:
+            recorder.close()
+
+
+def _warn(message: str) -> None:
+    err_console.print(f"[yellow]warning:[/yellow] {message}", highlight=False, soft_wrap=True)
 
 
 def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | None) -> CarModel:
