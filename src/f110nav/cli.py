@@ -198,7 +198,10 @@ def drive(
         )
     except ConfigError as error:
         _config_error(error, assumed=True)
-    drive_controller = _controller(controller, limits, assumed, rate, car_model, raw=raw)
+    try:
+        drive_controller = _controller(controller, limits, assumed, rate, car_model, raw=raw)
+    except ConfigError as error:
+        _config_error(error)
     recorder = _recorder(record, lambda settings: settings(
         source="drive", controller="f110nav-raw" if raw and controller == "f110nav" else controller,
         car=car_model, control_rate=rate, limits=limits, latency=assumed, goal=(distance, curvature), seed=seed,
@@ -614,7 +617,11 @@ def logs_recover(
     except OSError as error:
         fail(f"cannot recover {broken} into {fixed}: {error.strerror}")
     per_topic = ", ".join(f"{topic} {n}" for topic, n in found.messages.items())
-    console.print(f"{found.describe(broken)}\n{fixed}: {found.message_count} messages ({per_topic or 'none'})")
+    console.print(
+        f"{found.describe(broken)}\n{fixed}: {found.message_count} messages ({per_topic or 'none'})",
+        soft_wrap=True,
+        highlight=False,
+    )
 
 
 _SWEEP_CAPTION = "viol.: drives with a limit violation; over.: passed the goal by > 1 mm; done: controller finished"

@@ -2,25 +2,31 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import json
+import math
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2 import Writer as Ros2Writer
-from rosbags.typesys import Stores, get_typestore
 
 from f110nav import Latency, MotionLimits
 from f110nav.core.speed_loop import FirstOrder
 from f110nav.logs.excite import run_excitation
 from f110nav.logs.identify import IdentificationError, SpeedLog, excitation, identify
-from f110nav.logs.io import LogError, read_speed_log
-from f110nav.logs.recorder import typestore
+from f110nav.logs.recorder import DriveRecorder
 from f110nav.sim import CarModel, load_car, navigation_for, run_drive
+from tests.logs.helpers import (
+    CsvLogger,
+    Tee,
+    cli,
+    one_error_line,
+    write_ros1,
+    write_ros2,
+    write_shared_time_csv,
+    write_two_time_csv,
+)
 
 LIMITS = MotionLimits(1.0, 4.0, 4.0)
 
@@ -78,155 +84,154 @@ def test_logs_that_cannot_identify_are_refused() -> None:
     with pytest.raises(IdentificationError, match="too short"):
         identify(short)
     backwards = SpeedLog(t, np.sin(t), t[::-1].copy(), np.sin(t))
-    with pytest.raises(IdentificationError, match="not increasing"):
+    with pytest.raises(IdentificationError, match="odometry stamps are not increasing"):
         identify(backwards)
+    stamps = t.copy()
+    stamps[7] = math.nan  # NaN compares false: it passed the order check before
+    with pytest.raises(IdentificationError, match=r"1 non-finite odometry stamp value\(s\) \(first sample 7\)"):
+        identify(SpeedLog(t, np.sin(t), stamps, np.sin(t)))
 
 
-def _write_ros2(path: Path, plugin: StoragePlugin, log: SpeedLog) -> None:
-    store = typestore()
-    with Ros2Writer(path, version=8, storage_plugin=plugin) as writer:
-        odom = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
-        drive = writer.add_connection(
-            "/ackermann_curvature_drive", "amrl_msgs/msg/AckermannCurvatureDriveMsg", typestore=store
-        )
-        for when, conn, msg in _messages(store, log, odom, drive):
-            writer.write(conn, when, store.serialize_cdr(msg, conn.msgtype))
+def test_dead_times_up_to_one_second_are_found() -> None:
+    car = load_car("real-car").with_changes(latency=Latency(0.45, 0.45))
+    result = identify(run_excitation(car, seed=3))
+    assert result.dead_time == pytest.approx(0.9, abs=0.005) and not result.problems
 
 
-def _messages(store: Any, log: SpeedLog, odom: Any, drive: Any) -> list[tuple[int, Any, Any]]:
-    t = store.types
-    out: list[tuple[int, Any, Any]] = []
-
-    def header(s: float) -> object:
-        ns = round(s * 1e9)
-        stamp = t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
-        extra = {"seq": 0} if "seq" in t["std_msgs/msg/Header"].__dataclass_fields__ else {}  # ROS 1 headers
-        return t["std_msgs/msg/Header"](stamp=stamp, frame_id="", **extra)
-
-    for s, v in zip(log.command_time, log.command, strict=True):
-        out.append(
-            (
-                round(s * 1e9),
-                drive,
-                t["amrl_msgs/msg/AckermannCurvatureDriveMsg"](header=header(s), velocity=v, curvature=0.0),
-            )
-        )
-    positions = log.odom_xy if log.odom_xy is not None else np.zeros((log.odom_time.size, 2))
-    heading = float(np.arctan2(*(positions[-1] - positions[0])[::-1]))  # the drives here are straight
-    for s, v, (px, py) in zip(log.odom_time, log.odom_speed, positions, strict=True):
-        vec = t["geometry_msgs/msg/Vector3"]
-        twist = t["geometry_msgs/msg/Twist"](linear=vec(x=v, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
-        pose = t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=float(px), y=float(py), z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(heading / 2), w=np.cos(heading / 2)),
-        )
-        msg = t["nav_msgs/msg/Odometry"](
-            header=header(s), child_frame_id="base_footprint",
-            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-            twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
-        )  # fmt: skip
-        out.append((round(s * 1e9), odom, msg))
-    return sorted(out, key=lambda m: m[0])
+def test_glitches_in_the_odometry_speed_are_named() -> None:
+    """5 % of the speeds replaced by garbage: the fit is refused by the residual gate (the
+    glitches pull it to the wrong model), where the clean log passes every gate."""
+    log = run_excitation(load_car("real-car"), seed=6)
+    assert not identify(log).problems
+    rng = np.random.default_rng(6)
+    speed = log.odom_speed.copy()
+    hit = rng.random(speed.size) < 0.05
+    speed[hit] = rng.uniform(0.0, 2.5, hit.sum())
+    result = identify(replace(log, odom_speed=speed))
+    gates = {p.gate for p in result.problems}
+    assert "residual" in gates and result.outlier_share > 0.02
+    assert any("glitches" in p.message for p in result.problems)
 
 
-@pytest.mark.parametrize("plugin", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
-def test_ros2_bags_written_by_rosbags_are_read(tmp_path: Path, plugin: StoragePlugin) -> None:
-    log = run_excitation(load_car("ut-automata"), seed=2)
-    _write_ros2(tmp_path / "bag", plugin, log)
-    again = read_speed_log(tmp_path / "bag")
-    assert np.allclose(again.odom_speed, log.odom_speed) and np.allclose(again.command_time, log.command_time)
-    assert abs(identify(again).dead_time) <= 0.005
+@pytest.fixture(scope="module")
+def real_car_log() -> SpeedLog:
+    return run_excitation(load_car("real-car"), seed=5)
 
 
-def _write_ros1(path: Path, log: SpeedLog) -> None:
-    from rosbags.typesys import get_types_from_msg
-
-    from f110nav.logs.definitions import custom_msg_definitions
-
-    ros1 = get_typestore(Stores.ROS1_NOETIC)
-    text = custom_msg_definitions()["amrl_msgs/msg/AckermannCurvatureDriveMsg"]
-    ros1.register(get_types_from_msg(text, "amrl_msgs/msg/AckermannCurvatureDriveMsg"))
-    with Ros1Writer(path) as writer:
-        odom = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ros1)
-        drive = writer.add_connection(
-            "/ackermann_curvature_drive", "amrl_msgs/msg/AckermannCurvatureDriveMsg", typestore=ros1
-        )
-        for when, conn, msg in _messages(ros1, log, odom, drive):
-            writer.write(conn, when, ros1.serialize_ros1(msg, conn.msgtype))
+def _with(log: SpeedLog, **changes: object) -> SpeedLog:
+    return replace(log, **changes)  # type: ignore[arg-type]
 
 
-def test_ros1_bags_written_by_rosbags_are_read(tmp_path: Path) -> None:
-    log = run_excitation(load_car("ut-automata"), seed=3)
-    path = tmp_path / "course.bag"
-    _write_ros1(path, log)
-    again = read_speed_log(path)
-    assert again.odom_time.size == log.odom_time.size
-    assert np.allclose(again.command, log.command)
+@pytest.mark.parametrize(
+    ("name", "words"),
+    [
+        ("nan-speed", ["non_finite", "1 odometry message with non-finite values left out (speed x1"]),
+        ("inf-command.bag", ["non_finite", "1 command message with non-finite values left out (velocity x1"]),
+        ("nan-stamp.csv", ["non_finite", "(t_odom x1; first at line 7)"]),
+        ("ms.csv", ["units", "odometry stamps are 25 s apart", "stamps in milliseconds? (need seconds)"]),
+        ("kmh", ["units", "3.6: speeds in km/h?"]),
+        ("cms.csv", ["units", "commands reach 200 m/s (plausible up to 30): not in m/s?"]),
+    ],
+)
+def test_damaged_and_wrong_unit_logs_are_refused_in_one_line(
+    tmp_path: Path, real_car_log: SpeedLog, name: str, words: list[str]
+) -> None:
+    log, path = real_car_log, tmp_path / name
+    if name == "nan-speed":  # a ROS 2 sqlite3 bag
+        speed = log.odom_speed.copy()
+        speed[100] = math.nan
+        write_ros2(path, StoragePlugin.SQLITE3, _with(log, odom_speed=speed))
+    elif name == "inf-command.bag":  # a ROS 1 bag
+        command = log.command.copy()
+        command[50] = math.inf
+        write_ros1(path, _with(log, command=command))
+    elif name == "nan-stamp.csv":
+        write_two_time_csv(path, log)
+        lines = path.read_text().splitlines()
+        row = lines[6].split(",")
+        assert row[0] == "" and row[2]  # an odometry row
+        lines[6] = ",".join([*row[:2], "nan", *row[3:]])
+        path.write_text("\n".join(lines) + "\n")
+    elif name == "ms.csv":
+        write_two_time_csv(path, _with(log, command_time=log.command_time * 1000, odom_time=log.odom_time * 1000))
+    elif name == "kmh":  # a ROS 2 MCAP folder
+        write_ros2(path, StoragePlugin.MCAP, _with(log, odom_speed=log.odom_speed * 3.6))
+    else:
+        write_two_time_csv(path, _with(log, odom_speed=log.odom_speed * 100, command=log.command * 100))
+    line = one_error_line(cli("identify", str(path), "--out", str(tmp_path / "car.toml")))
+    for word in words:
+        assert word in line, line
+    assert line.endswith("(--force writes a profile anyway)")
+    assert not (tmp_path / "car.toml").exists()
 
 
-def test_bad_logs_give_a_clear_error(tmp_path: Path) -> None:
-    empty = tmp_path / "empty.mcap"
-    empty.write_bytes(b"")
-    truncated = tmp_path / "cut.mcap"
-    from f110nav.logs.recorder import DriveRecorder
+def test_force_writes_the_profile_and_warns(tmp_path: Path, real_car_log: SpeedLog) -> None:
+    path = tmp_path / "kmh.csv"
+    write_two_time_csv(path, _with(real_car_log, odom_speed=real_car_log.odom_speed * 3.6))
+    done = cli("identify", str(path), "--out", str(tmp_path / "car.toml"), "--force", "--json")
+    assert done.returncode == 0, done.stderr
+    assert "warning: units: " in done.stderr and "(--force: continuing)" in done.stderr
+    report = json.loads(done.stdout)
+    assert report["written"] == str(tmp_path / "car.toml") and report["forced"]
+    assert {p["gate"] for p in report["problems"]} >= {"units", "bound"}
+    load_car(tmp_path / "car.toml")
 
-    with DriveRecorder(tmp_path / "full.mcap") as rec:
-        run_excitation(load_car("ut-automata"), observer=rec)
-    truncated.write_bytes((tmp_path / "full.mcap").read_bytes()[:5000])
-    wrong = tmp_path / "wrong.csv"
-    wrong.write_text("time,speed\n0,1\n")
-    for path in (empty, truncated, wrong, tmp_path / "missing.mcap"):
-        with pytest.raises(LogError) as info:
-            read_speed_log(path)
-        assert str(path.name) in str(info.value)
-    # end to end: one line, exit code 2, no traceback
-    out = subprocess.run(
-        [sys.executable, "-m", "f110nav.cli", "identify", str(truncated)], capture_output=True, text=True, check=False
+
+def test_a_plain_drive_log_is_refused_with_the_parameters_it_cannot_give(tmp_path: Path) -> None:
+    """Not the manoeuvre: the speed loop's saturation is never reached (it ended at its bound)."""
+    assert cli("drive", "2", "--car", "real-car", "--record", "drive.mcap", "--no-plot", cwd=tmp_path).returncode == 0
+    done = cli("identify", "drive.mcap", "--json", cwd=tmp_path)
+    line = one_error_line(done)
+    assert (
+        "bound: the fit ended at a bound: saturation 40" in line and "excitation: the manoeuvre did not excite" in line
     )
-    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    report = json.loads(done.stdout)
+    assert report["written"] is None and {p["gate"] for p in report["problems"]} == {"bound", "excitation"}
+    assert not (tmp_path / "car.toml").exists()
+
+
+def test_the_two_time_csv_identifies_like_the_bag_of_the_same_run_at_30_hz(tmp_path: Path) -> None:
+    """One excitation run on a car with 30 Hz odometry, logged at once as an MCAP file and as a
+    car's logger writes the two-time CSV: the dead times agree within 2 ms. The one-t CSV of
+    the same run shortens it (a command change seen up to 33 ms late), as its note says."""
+    car = load_car("real-car").with_changes(odom_rate=30.0, step=1.0 / 300.0)
+    logger = CsvLogger(tmp_path / "car.csv")
+    with DriveRecorder(tmp_path / "car.mcap") as recorder:
+        log = run_excitation(car, seed=4, observer=Tee(recorder, logger))
+    logger.close()
+    write_shared_time_csv(tmp_path / "old.csv", log)
+    found = {}
+    for name in ("car.mcap", "car.csv", "old.csv"):
+        done = cli("identify", name, "--out", f"{name}.toml", "--json", cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        found[name] = json.loads(done.stdout)
+    bag, two_time, one_t = (found[n]["dead_time_s"] for n in ("car.mcap", "car.csv", "old.csv"))
+    assert bag == pytest.approx(car.latency.total, abs=0.002)
+    assert abs(two_time - bag) <= 0.002
+    assert bag - one_t > 0.01 and "one time column" in found["old.csv"]["notes"][0]
+    # The profile is the logged car's odometry: its rate and noise (2 mm, 2 mrad).
+    odometry = found["car.mcap"]["odometry"]
+    assert odometry["rate"] == 30.0
+    assert odometry["position_noise"] == pytest.approx(0.002, rel=0.25)
+    assert odometry["heading_noise"] == pytest.approx(0.002, rel=0.25)
+    profile = load_car(tmp_path / "car.mcap.toml")
+    assert profile.odom_rate == 30.0 and profile.odometry.position_noise == odometry["position_noise"]
+    assert profile.latency.total == pytest.approx(bag)
 
 
 def test_excite_simulate_identify_drive_end_to_end(tmp_path: Path) -> None:
-    def cli(*args: str) -> str:
-        done = subprocess.run(
-            [sys.executable, "-m", "f110nav.cli", *args], capture_output=True, text=True, check=True, cwd=tmp_path
-        )
+    def run(*args: str) -> str:
+        done = cli(*args, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
         return done.stdout
 
-    cli("excite", "--out", "m.csv", "--simulate", "ex.mcap", "--car", "real-car")
+    run("excite", "--out", "m.csv", "--simulate", 'we"ird.mcap', "--car", "real-car")
     assert (tmp_path / "m.csv").read_text().startswith("t,cmd_velocity\n")
-    report = cli("identify", "ex.mcap", "--out", "car.toml", "--plot", "fit.png")
+    report = run("identify", 'we"ird.mcap', "--out", "car.toml", "--plot", "fit.png")
     assert "170.0 ms" in report  # the real-car preset's 85 + 85 ms
-    profile = load_car(tmp_path / "car.toml")
+    profile = load_car(tmp_path / "car.toml")  # a valid TOML file, the log's name escaped in it
+    assert profile.name == 'identified from we"ird.mcap'
     assert profile.latency.total == pytest.approx(0.17, abs=1e-3)
+    assert profile.odom_rate == 40.0 and profile.odometry.position_noise == pytest.approx(0.002, rel=0.25)
     assert (tmp_path / "fit.png").read_bytes()[:4] == b"\x89PNG"
-    cli("drive", "2", "--car", "car.toml", "--no-plot", "--json")
-
-
-def test_replay_of_a_ros1_bag_a_ros2_bag_and_a_csv(tmp_path: Path) -> None:
-    """`f110nav replay` on logs written by rosbags (and a CSV) of a drive by the course's seed."""
-    seed_log = tmp_path / "seed.mcap"
-    drive = [sys.executable, "-m", "f110nav.cli", "drive", "2", "--controller", "seed-1.1"]
-    subprocess.run([*drive, "--record", str(seed_log), "--no-plot"], check=True, capture_output=True)
-    log = read_speed_log(seed_log)
-    _write_ros2(tmp_path / "ros2", StoragePlugin.SQLITE3, log)
-    _write_ros1(tmp_path / "course.bag", log)
-    csv_path = tmp_path / "drive.csv"
-    in_force = np.searchsorted(log.command_time, log.odom_time, side="right") - 1
-    sent = log.command[np.maximum(in_force, 0)]  # the command in force at each odometry message
-    assert log.odom_xy is not None
-    yaw = float(np.arctan2(*(log.odom_xy[-1] - log.odom_xy[0])[::-1]))  # a straight drive
-    rows = [
-        f"{t},{u},{x},{y},{yaw},{v}"
-        for t, u, (x, y), v in zip(log.odom_time, sent, log.odom_xy, log.odom_speed, strict=True)
-    ]
-    csv_path.write_text("t,cmd_velocity,odom_x,odom_y,odom_theta,odom_speed\n" + "\n".join(rows) + "\n")
-    for path in (seed_log, tmp_path / "ros2", tmp_path / "course.bag", csv_path):
-        out = subprocess.run(
-            [sys.executable, "-m", "f110nav.cli", "replay", str(path), "--goal", "2"],
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        assert out.returncode == 0, (path, out.stderr)
-        assert "rms (would - sent)" in out.stdout and "warning" not in out.stderr, (path, out.stderr)
+    run("drive", "2", "--car", "car.toml", "--no-plot", "--json")

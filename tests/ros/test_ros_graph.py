@@ -273,3 +273,41 @@ def test_the_node_drives_the_manoeuvre_and_its_recording_identifies_the_car(tmp_
     assert result.speed_loop.kind == "rate_limited"  # the UT AUTOmata car slews at 9 m/s^2
     assert result.speed_loop.to_dict()["accel"] == pytest.approx(9.0, rel=0.1)
     assert result.dead_time < 0.03  # no latency in the car: only DDS and the 5 ms step
+
+
+def test_the_nodes_recording_survives_sigterm_and_sigint_and_replays_bit_for_bit(
+    tmp_path: Path, observer: Observer
+) -> None:
+    """`ros nav --record`: SIGTERM after a drive and SIGINT in the middle of one both close the
+    file with its summary (mcap and rosbags read every message); replaying the first gives the
+    node's commands bit for bit (same goal, odometry and command order as the node had)."""
+    import json
+
+    from tests.logs.helpers import cli, read_back
+
+    sim = start("sim")
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
+    first, second = tmp_path / "first.mcap", tmp_path / "second.mcap"
+    nav = start("nav", "--goal", "1.0", "--curvature", "0.5", "--rate", "40", "--record", str(first))
+    try:
+        assert observer.spin_until(lambda: observer.status is not None and observer.status.done, timeout=30)
+        nav.send_signal(signal.SIGTERM)
+        assert observer.spin_until(lambda: nav.poll() is not None, timeout=10) and nav.returncode == 0
+        counts = read_back(first)
+        assert counts["/odom"] > 40 and counts["/nav/goal"] == 1 and counts["/ackermann_curvature_drive"] > 20
+        replayed = cli("replay", str(first), "--json")
+        assert replayed.returncode == 0, replayed.stderr
+        result = json.loads(replayed.stdout)
+        assert (result["goal_m"], result["curvature_per_m"], result["settings"]) == (1.0, 0.5, "recording")
+        assert result["identical"] == result["commands"] and result["last_phase"] == "done"
+        observer.status = None
+        nav = start("nav", "--rate", "40", "--record", str(second))
+        assert observer.send_goal(3.0)
+        assert observer.spin_until(lambda: observer.status.phase == "cruise", timeout=10)
+        nav.send_signal(signal.SIGINT)
+        assert observer.spin_until(lambda: nav.poll() is not None, timeout=10) and nav.returncode == 0
+        counts = read_back(second)
+        assert counts["/odom"] > 10 and counts["/nav/goal"] == 1
+    finally:
+        stop(nav)
+        stop(sim)

@@ -169,7 +169,7 @@ class _Dropped:
         for name in bad:
             self.fields[name] = self.fields.get(name, 0) + 1
         if not self.first:
-            self.first = f"first {where}"
+            self.first = where
         return False
 
     def describe(self) -> list[str]:
@@ -322,7 +322,8 @@ def _read_bag(path: Path, *, shown_as: Path | None = None) -> DriveLog:
                     continue
                 if topic == goal_topic:  # /nav/status: a new goal shows from the tick it was set on
                     shown = (float(msg.goal), float(msg.curvature))
-                    if msg.phase != "idle" and (not goals or shown != goals[-1]) and all(map(math.isfinite, shown)):
+                    new = shown != (goals[-1] if goals else (0.0, 0.0))
+                    if msg.phase != "idle" and new and all(map(math.isfinite, shown)):
                         goals.append(shown)
                         events.insert(tick_start, ("goal", len(goals) - 1))
                     tick_start = len(events)
