@@ -23,7 +23,6 @@ from f110nav import DriveCommand, NavStatus
 from f110nav.logs.definitions import custom_msg_definitions
 from f110nav.logs.identify import SpeedLog
 from f110nav.logs.recorder import LOG_EPOCH_S, typestore
-from f110nav.sim import OdometryMsg
 
 #: Times written to bags: ROS times, so the simulator's warm-up (t < 0) stays positive.
 OFFSET_S = LOG_EPOCH_S
@@ -161,30 +160,6 @@ def _messages(store: Any, log: SpeedLog, odom: Any, drive: Any) -> list[tuple[in
 
 # -- CSV logs --------------------------------------------------------------------------------
 TWO_TIME_HEADER = "t_cmd,cmd_velocity,t_odom,odom_x,odom_y,odom_theta,odom_speed"
-
-
-class CsvLogger:
-    """A car's logger in the two-time CSV form: each command and each odometry message on its
-    own row, as it happens, with its own time (a DriveObserver)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.rows = [TWO_TIME_HEADER]
-
-    def odometry(self, msg: OdometryMsg) -> None:
-        self.rows.append(f",,{msg.stamp!r},{msg.loc[0]!r},{msg.loc[1]!r},{msg.angle!r},{msg.vel[0]!r}")
-
-    def command(self, now: float, command: DriveCommand) -> None:
-        self.rows.append(f"{now!r},{command.velocity!r},,,,,")
-
-    def true_pose(self, now: float, x: float, y: float, theta: float) -> None:
-        pass
-
-    def status(self, now: float, status: NavStatus, command: DriveCommand) -> None:
-        pass
-
-    def close(self) -> None:
-        self.path.write_text("\n".join(self.rows) + "\n")
 
 
 class Tee:

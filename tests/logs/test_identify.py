@@ -15,10 +15,10 @@ from f110nav import Latency, MotionLimits
 from f110nav.core.speed_loop import FirstOrder
 from f110nav.logs.excite import run_excitation
 from f110nav.logs.identify import IdentificationError, SpeedLog, excitation, identify
+from f110nav.logs.io import CsvLogger
 from f110nav.logs.recorder import DriveRecorder
 from f110nav.sim import CarModel, load_car, navigation_for, run_drive
 from tests.logs.helpers import (
-    CsvLogger,
     Tee,
     cli,
     one_error_line,

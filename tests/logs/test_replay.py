@@ -152,3 +152,21 @@ def test_replay_of_a_ros1_bag_a_ros2_bag_and_csv_of_another_controller(tmp_path:
     for name in ("ros2", "course.bag", "drive.csv"):  # the same odometry and commands, another container
         assert results[name]["commands"] == seed["commands"]
         assert results[name]["max_difference_mps"] > 0.1  # the seed drives differently from f110nav
+
+
+def test_a_drive_logged_as_two_time_csv_replays_bit_for_bit(tmp_path: Path) -> None:
+    """The CSV form keeps what replay needs: every command and odometry message in the order they
+    happened, with their own times and full float64 values (as `CsvLogger` writes them)."""
+    from f110nav.logs.io import CsvLogger
+
+    car = load_car("real-car")
+    limits = MotionLimits(1.0, 4.0, 4.0, car.max_curvature)
+    nav = make_controller("f110nav", car=car, limits=limits, control_rate=20.0)
+    with CsvLogger(tmp_path / "drive.csv") as logger:
+        run_drive(nav, car, distance=2.0, curvature=0.5, limits=limits, control_rate=20.0, observer=logger)
+    args = ["--goal", "2", "--curvature", "0.5", "--car", "real-car", "--rate", "20", "--json"]
+    done = cli("replay", str(tmp_path / "drive.csv"), *args)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert result["commands"] > 50 and result["identical"] == result["commands"]
+    assert read_drive_log(tmp_path / "drive.csv").curvature.max() == 0.5

@@ -31,11 +31,13 @@ import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from types import TracebackType
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from f110nav.core.navigation import DriveCommand, NavStatus
 from f110nav.logs.identify import SpeedLog
 from f110nav.sim.car import OdometryMsg
 
@@ -105,6 +107,43 @@ class DriveLog:
             if not kept or msg.stamp > kept[-1].stamp:
                 kept.append(msg)
         return kept
+
+
+class CsvLogger:
+    """Write the two-time CSV as things happen: a row per command (t_cmd: when it was sent) and
+    a row per odometry message (t_odom: its stamp). A `DriveObserver`, or call it from any loop."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self._file: IO[str] = self.path.open("w", encoding="utf-8", newline="")
+        self._file.write(",".join(CSV_COLUMNS) + ",cmd_curvature\n")
+
+    def __enter__(self) -> CsvLogger:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def odometry(self, msg: OdometryMsg) -> None:
+        x, y = msg.loc
+        self._row("", "", msg.stamp, x, y, msg.angle, msg.vel[0], "")
+
+    def command(self, now: float, command: DriveCommand) -> None:
+        self._row(now, command.velocity, "", "", "", "", "", command.curvature)
+
+    def true_pose(self, now: float, x: float, y: float, theta: float) -> None:
+        """Not part of the log (a real car has no true pose)."""
+
+    def status(self, now: float, status: NavStatus, command: DriveCommand) -> None:
+        """Not part of the log."""
+
+    def close(self) -> None:
+        self._file.close()
+
+    def _row(self, *cells: float | str) -> None:
+        self._file.write(",".join(c if isinstance(c, str) else repr(float(c)) for c in cells) + "\n")
 
 
 def read_speed_log(path: Path | str) -> SpeedLog:
