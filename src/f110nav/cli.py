@@ -311,22 +311,24 @@ def identify(
 
     report: dict[str, Any] = {"log": str(log), "written": None, "forced": force, "problems": [], "notes": []}
 
-    def refuse(problems: list[Problem], *, forceable: bool = True) -> None:
-        report["problems"] = [{"gate": p.gate, "message": p.message} for p in problems]
-        if force and forceable:
+    def stop(reason: str) -> NoReturn:
+        if as_json:
+            print(json.dumps({**report, "error": reason}))
+        fail(f"cannot identify from {log}: {reason}")
+
+    def refuse(problems: list[Problem]) -> None:
+        """Exit 2 naming every problem, unless --force: then warn and go on."""
+        report["problems"] += [{"gate": p.gate, "message": p.message} for p in problems]
+        if force:
             for problem in problems:
                 _warn(f"{problem} (--force: continuing)")
             return
-        if as_json:
-            print(json.dumps(report))
-        hint = " (--force writes a profile anyway)" if forceable else ""
-        fail(f"cannot identify from {log}: " + "; ".join(map(str, problems)) + hint)
+        stop("; ".join(map(str, problems)) + " (--force writes a profile anyway)")
 
     try:
         drive_log = read_drive_log(log)
     except LogError as error:
-        refuse([Problem("log", str(error))], forceable=False)
-        raise AssertionError("unreachable") from error
+        stop(str(error))
     notes = list(drive_log.notes)
     if drive_log.unordered_odometry:
         notes.append(f"{drive_log.unordered_odometry} duplicated or out-of-order odometry messages left out")
@@ -341,14 +343,12 @@ def identify(
     try:
         result = fit(speed_log, true_distance=true_distance)
     except IdentificationError as error:
-        refuse([Problem("log", str(error))], forceable=False)
-        raise AssertionError("unreachable") from error
+        stop(str(error))
     except ConfigError as error:
         fail(str(error))
     report.update(_identification_json(result))
-    if gates := [p for p in result.problems if p.gate != "units"]:
+    if gates := [p for p in result.problems if p.gate != "units"]:  # units: refused above
         refuse(gates)
-    report["problems"] = [{"gate": p.gate, "message": p.message} for p in result.problems]
     car_model = result.car(name=f"identified from {log.name}")
     try:
         out.write_text(car_profile_toml(car_model, description=f"identified by f110nav from {log.name}"))
@@ -498,8 +498,9 @@ def replay(
             max_curvature=profile.max_curvature,
         )
         intervals = np.diff(drive_log.command_time)
-        measured_rate = 1.0 / float(np.median(intervals)) if intervals.size and np.median(intervals) > 0 else 20.0
-        control_rate = _given(rate, None if settings is None else settings.control_rate, min(measured_rate, 1000.0))
+        measured = 1.0 / float(np.median(intervals)) if intervals.size and np.median(intervals) > 0 else 20.0
+        measured = float(f"{min(measured, 1000.0):.6g}")  # 20 Hz, not 19.999999999999996
+        control_rate = _given(rate, None if settings is None else settings.control_rate, measured)
         logged_goal = drive_log.goals[0] if drive_log.goals else (settings.goal if settings else None)
         goal_source = drive_log.goal_source or ("the recording's metadata" if logged_goal else "odometry travel")
         base_goal = logged_goal or (logged_travel(drive_log), 0.0)

@@ -164,7 +164,7 @@ def test_a_drive_logged_as_two_time_csv_replays_bit_for_bit(tmp_path: Path) -> N
     nav = make_controller("f110nav", car=car, limits=limits, control_rate=20.0)
     with CsvLogger(tmp_path / "drive.csv") as logger:
         run_drive(nav, car, distance=2.0, curvature=0.5, limits=limits, control_rate=20.0, observer=logger)
-    args = ["--goal", "2", "--curvature", "0.5", "--car", "real-car", "--rate", "20", "--json"]
+    args = ["--goal", "2", "--curvature", "0.5", "--car", "real-car", "--json"]  # the rate from the intervals
     done = cli("replay", str(tmp_path / "drive.csv"), *args)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)

@@ -18,7 +18,8 @@ CSV logs come in two forms (see README, "Logs, replay and identifying a car"):
   message (t_odom = its stamp: when it was measured), or both; the other cells stay empty.
 - one shared time: `t, cmd_velocity, odom_x, odom_y, odom_theta, odom_speed`, a command on
   every odometry row. Still read, but each command then carries its odometry row's time: a
-  change shows up to one odometry period late, and identification counts that as dead time.
+  change shows up to one odometry period late, and identification finds up to that much less
+  dead time.
 
 Problems come back as one LogError naming the file (and line) and what is wrong.
 """
@@ -292,8 +293,8 @@ def _read_csv(path: Path) -> DriveLog:
         period = float(np.median(np.diff([m.stamp for m in odometry]))) if len(odometry) > 1 else math.nan
         notes.append(
             f"{path.name} has one time column: each command carries its odometry row's time, so a change "
-            f"shows up to one odometry period ({period * 1000:.1f} ms here) late and identification counts it "
-            "as dead time; log t_cmd and t_odom apart (README)"
+            f"shows up to one odometry period ({period * 1000:.1f} ms here) late and identification finds up "
+            "to that much less dead time; log t_cmd and t_odom apart (README)"
         )
     c = np.asarray(commands)
     return DriveLog(c[:, 0], c[:, 1], c[:, 2], odometry, tuple(events), dropped=tuple(dropped), notes=tuple(notes))

@@ -106,9 +106,8 @@ class DriveRecorder:
     """Context manager writing one drive; methods take simulator times [s].
 
     `epoch` [s] is added to every ROS time (0 for ROS times, which are already absolute);
-    `metadata` goes into one MCAP metadata record (`METADATA_NAME`) at the start; `stream`
-    writes there instead of opening `path`; `defer_signals` (default) makes the recorder
-    signal-safe as described in the module docstring.
+    `metadata` goes into one MCAP metadata record (`METADATA_NAME`) at the start;
+    `defer_signals` (default) makes the recorder signal-safe as described in the module docstring.
     """
 
     def __init__(
@@ -117,16 +116,20 @@ class DriveRecorder:
         *,
         epoch: float = LOG_EPOCH_S,
         metadata: Mapping[str, str] | None = None,
-        stream: IO[bytes] | None = None,
         defer_signals: bool = True,
     ) -> None:
         from mcap.writer import CompressionType, Writer
 
+        self._store = typestore()  # before anything that must be undone: needs rosbags
         self.path = Path(path)
         self._epoch = epoch
         self._signals = _DeferredSignals() if defer_signals else None
-        self._file: IO[bytes] = self.path.open("wb") if stream is None else stream
-        self._store = typestore()
+        try:
+            self._file: IO[bytes] = self.path.open("wb")
+        except BaseException:
+            if self._signals is not None:
+                self._signals.restore()
+            raise
         self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
         self._writer.start(profile="ros2", library="f110nav")
         self._channels: dict[str, int] = {}
