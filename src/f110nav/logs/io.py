@@ -30,7 +30,7 @@ import csv
 import math
 import tempfile
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -439,6 +439,4 @@ def _apply_exact(
 
 
 def _with_notes(log: DriveLog, notes: list[str]) -> DriveLog:
-    from dataclasses import replace
-
     return replace(log, notes=(*log.notes, *notes))
