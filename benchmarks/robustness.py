@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -100,7 +101,7 @@ def rows() -> list[Row]:
         def with_(car: CarModel = car, **changes: object) -> Callable[[float], CarModel]:
             return lambda _period: car.with_changes(**changes)
 
-        def odo(car: CarModel = car, **changes: object) -> Callable[[float], CarModel]:
+        def odo(car: CarModel = car, **changes: Any) -> Callable[[float], CarModel]:
             return lambda _period: car.with_changes(odometry=replace(car.odometry, **changes))
 
         def fault(car: CarModel = car, **changes: float) -> Callable[[float], CarModel]:
@@ -243,7 +244,8 @@ def table(outcomes: list[Outcome], controllers: list[str]) -> tuple[str, int]:
     all_rows = rows()
     head = (
         "| car | row | controller | n | false done | runaways | p50 / p95 / max abs err [mm] "
-        "| p50 / p95 slack [periods] | limit excess max [%] | 2nd: p95 err [mm] | 2nd: p50 / p95 slack | 2nd: false done |"
+        "| p50 / p95 slack [periods] | limit excess max [%] | 2nd: p95 err [mm] | 2nd: p50 / p95 slack "
+        "| 2nd: false done |"
     )
     lines = [head, "|" + "---|" * 12]
     failing = 0

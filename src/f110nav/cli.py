@@ -903,8 +903,8 @@ def _controller(
 
 def _with_faults(car: CarModel, *, odometry: dict[str, float | None], faults: dict[str, float | None]) -> CarModel:
     """The profile with the odometry errors and faults given on the command line."""
-    odo = {k: v for k, v in odometry.items() if v is not None}
-    flt = {k: v for k, v in faults.items() if v is not None}
+    odo: dict[str, Any] = {k: v for k, v in odometry.items() if v is not None}
+    flt: dict[str, Any] = {k: v for k, v in faults.items() if v is not None}
     return replace(car, odometry=replace(car.odometry, **odo), faults=replace(car.faults, **flt))
 
 

@@ -386,7 +386,8 @@ def _prior(loop: SpeedLoop, latency: Latency, period: float) -> tuple[Array, Arr
     """The told model as parameters, and how far each may plausibly be off (1 sigma)."""
     gain = 1.0
     if isinstance(loop, Scaled):
-        loop, gain = loop.inner, loop.gain
+        gain = loop.gain
+        loop = loop.inner
     if isinstance(loop, FirstOrder):
         tau_up, tau_down, sat, rest, tau_sd = loop.tau_up, loop.tau_down, loop.saturation, loop.rest_gain, _PRIOR_TAU
     else:

@@ -309,10 +309,9 @@ class Navigation:
         clock = received if received is not None else self._clock + self._hold_time()
         if math.isfinite(clock) and t > clock + self.max_stamp_lead:
             return self._refuse_future(t, clock)
-        if t <= self._last_stamp:
-            if t == self._last_stamp or not self._outvoted(t):
-                kind = "duplicated" if t == self._last_stamp else "out-of-order"
-                return self._reject(f"{kind} odometry stamp {t:.6f} s (last {self._last_stamp:.6f} s)")
+        if t == self._last_stamp or (t < self._last_stamp and not self._outvoted(t)):
+            kind = "duplicated" if t == self._last_stamp else "out-of-order"
+            return self._reject(f"{kind} odometry stamp {t:.6f} s (last {self._last_stamp:.6f} s)")
         self._refused.clear()
         odom = _Odometry(x, y, values[2], vx, t)
         if self._tracker is None or self._raw_tracker is None:

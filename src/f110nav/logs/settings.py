@@ -9,33 +9,20 @@ named `we"ird.mcap` made invalid TOML).
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from f110nav.core.limits import Latency, MotionLimits
 from f110nav.errors import ConfigError
 from f110nav.sim.car import CarModel
 from f110nav.sim.presets import car_from_dict, car_to_toml
 
-_NAME, _DESCRIPTION = "f110nav-name-placeholder", "f110nav-description-placeholder"
-
-
-def toml_string(text: str) -> str:
-    """A TOML basic string (JSON's escapes are valid TOML for every character)."""
-    return json.dumps(text, ensure_ascii=False)
-
 
 def car_profile_toml(car: CarModel, *, description: str = "") -> str:
-    """`car_to_toml(car)` with the name and description escaped."""
-    text = car_to_toml(replace(car, name=_NAME), description=_DESCRIPTION if description else "")
-    escaped = {
-        f'name = "{_NAME}"': f"name = {toml_string(car.name)}",
-        f'description = "{_DESCRIPTION}"': f"description = {toml_string(description)}",
-    }
-    return "\n".join(escaped.get(line, line) for line in text.splitlines()) + "\n"
+    """The profile text of `car` (name and description escaped)."""
+    return car_to_toml(car, description=description)
 
 
 def car_from_toml(text: str, *, where: str) -> CarModel:

@@ -317,7 +317,6 @@ class CarSimulator:
         dt = f32(car.step)
         timeout = car.command_timeout
         loop = car.speed_loop
-        rate_limited = isinstance(loop, RateLimited)
         while self._next_tick <= t + 1e-12:
             tick = self._next_tick
             while self._pending and self._pending[0][0] <= tick + TIME_EPS:
@@ -329,7 +328,7 @@ class CarSimulator:
             desired = f32(max(-car.max_speed, min(car.max_speed, self._u)))
             kappa = f32(max(-car.max_curvature, min(car.max_curvature, self._kappa)))
             v = f32(self._v)
-            if rate_limited:
+            if isinstance(loop, RateLimited):
                 dv_max = dt * f32(loop.accel)
                 v = f32(v + f32(max(-dv_max, min(dv_max, desired - v))))
             else:

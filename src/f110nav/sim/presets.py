@@ -7,6 +7,7 @@ optional and defaults to the UT AUTOmata simulator. `drive`, the ROS nodes and `
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import replace
@@ -80,9 +81,9 @@ def car_from_dict(data: dict[str, Any], *, where: str = "profile") -> CarModel:
 
 def car_to_toml(car: CarModel, *, description: str = "") -> str:
     """The profile file for `car` (what `load_car` reads back)."""
-    lines = [f'name = "{car.name}"']
+    lines = [f"name = {_toml_string(car.name)}"]
     if description:
-        lines.append(f'description = "{description}"')
+        lines.append(f"description = {_toml_string(description)}")
     lines += [
         "",
         "[car]",
@@ -113,6 +114,12 @@ def car_to_toml(car: CarModel, *, description: str = "") -> str:
     if changed:
         lines += ["", "[faults]"] + [f"{k} = {_toml_float(v)}" for k, v in changed.items()]
     return "\n".join(lines) + "\n"
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string: JSON's escapes are valid TOML for every character (a log named
+    we"ird.mcap gives a valid profile)."""
+    return json.dumps(text, ensure_ascii=False)
 
 
 def _toml_float(value: float) -> str:

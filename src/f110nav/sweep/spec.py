@@ -273,6 +273,6 @@ def _car(
         base.latency.sensor if sensor is None else sensor,
         base.latency.actuation if actuation is None else actuation,
     )
-    given = {"position_noise": position_noise, "speed_noise": speed_noise, "scale_error": scale_error}
+    given: dict[str, Any] = {"position_noise": position_noise, "speed_noise": speed_noise, "scale_error": scale_error}
     odometry = replace(base.odometry, **{k: v for k, v in given.items() if v is not None})
     return base.with_changes(latency=latency, odometry=odometry)
