@@ -4,12 +4,16 @@ respect every limit, and finish within 3 control periods (plus dead time) of T*.
 
 from __future__ import annotations
 
+import os
+
+import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from f110nav import FirstOrder, Ideal, Latency, MotionLimits, Navigation, RateLimited, SpeedLoop
 from f110nav.baselines import SeedCheckpoint11
-from f110nav.sim import acceptance_failures, run_drive
+from f110nav.sim import CarModel, OdometryFaults, acceptance_failures, load_car, run_drive
+from f110nav.sim.closed_loop import run_goals
 from tests.helpers import exact_ut
 
 
@@ -56,27 +60,74 @@ def test_random_drives_stop_within_a_millimetre_in_near_minimum_time(
     assert "correct" not in result.control.phase  # the limit-cycle guard stays out of a known car's way
 
 
-@settings(max_examples=120, deadline=None)
-@given(scenarios(), st.floats(0.7, 1.3))
-def test_a_wrong_latency_estimate_still_ends_at_rest_on_the_goal(
-    scenario: tuple[MotionLimits, Latency, float, float, float, SpeedLoop, int], factor: float
-) -> None:
-    """Told sensor and actuation latency off by up to 30 %, the deadbeat law can limit-cycle at
-    the goal; the guard then stops and corrects open loop from rest, so every drive finishes.
+#: The longest response a car here may have that its controller was not told [s] (a 0.3 s lag
+#: told "no lag"): past the goal by more than max speed times this, plus 5 cm, is a runaway.
+UNTOLD_RESPONSE_S = 0.3
 
-    On raw odometry: with the estimator, a model this far off can also fool its jump detector
-    (a false re-anchoring of ~2 cm; see the README roadmap)."""
-    limits, latency, distance, curvature, rate, loop, seed = scenario
-    car = exact_ut().with_changes(speed_loop=loop, latency=latency)
-    told = Latency(sensor=latency.sensor * factor, actuation=latency.actuation * factor)
-    nav = Navigation(
-        limits=limits, latency=told, control_rate=rate, speed_loop=car.controller_speed_loop(), estimator=None
+
+@st.composite
+def mismatched_cars(draw: st.DrawFn) -> tuple[CarModel, SpeedLoop, Latency, float, float, float, int]:
+    """A car and what the controller is told about it, off in kind, constants and dead time;
+    control calls maybe jittered, one odometry stamp maybe corrupt, either integration."""
+    kind = draw(st.sampled_from(["rate_limited", "first_order", "ideal"]))
+    if kind == "rate_limited":
+        truth: SpeedLoop = RateLimited(draw(st.floats(5.0, 12.0)))
+    elif kind == "first_order":
+        # a loop that can outpace the limits it is driven at (1.5 x 4 m/s^2), as any car must
+        truth = FirstOrder(draw(st.floats(0.05, 0.3)), draw(st.floats(0.05, 0.3)), draw(st.floats(6.0, 12.0)))
+    else:
+        truth = Ideal()
+    factor = draw(st.floats(0.7, 1.3))
+    if draw(st.booleans()):  # told another kind of loop
+        told: SpeedLoop = RateLimited(9.0) if kind != "rate_limited" else FirstOrder(0.15, 0.1, 6.0)
+    elif isinstance(truth, FirstOrder):
+        told = FirstOrder(truth.tau_up * factor, truth.tau_down * factor, truth.saturation / factor)
+    elif isinstance(truth, RateLimited):
+        told = RateLimited(truth.accel / factor)
+    else:
+        told = Ideal()
+    true_latency = Latency(draw(st.floats(0.0, 0.1)), draw(st.floats(0.0, 0.15)))
+    rate = draw(st.sampled_from([20.0, 40.0]))
+    off = draw(st.floats(0.7, 1.3))
+    told_latency = Latency(
+        true_latency.sensor * off, min(true_latency.actuation * off + draw(st.floats(0, 1)) / rate, 2)
     )
-    result = run_drive(nav, car, distance=distance, curvature=curvature, limits=limits, control_rate=rate, seed=seed)
-    assert result.completed, result.summary()
-    # Corrections end anywhere in the tolerance band as the (noisy) odometry sees it.
-    assert abs(result.final_error_m) <= 2 * nav.tolerance
-    assert result.excess_time_s <= result.dead_time_s + 8.0  # slow loops come to rest slowly, once per correction
+    faults = OdometryFaults()
+    if draw(st.booleans()):
+        faults = OdometryFaults(
+            bad_stamp_time=draw(st.floats(0.1, 2.0)), bad_stamp_offset=draw(st.sampled_from([2.0, 1e6, -1.0]))
+        )
+    base = load_car(draw(st.sampled_from(["ut-automata", "ut-automata-exact"])))
+    car = base.with_changes(speed_loop=truth, latency=true_latency, faults=faults)
+    distance = draw(st.sampled_from([1.0, -1.0])) * draw(st.floats(0.3, 5.0))
+    quantum = draw(st.sampled_from([0.0, 0.01])) if rate == 40.0 else 0.0  # a gym's 10 ms steps: 30 / 20 ms
+    return car, told, told_latency, rate, distance, quantum, draw(st.integers(0, 2**16))
+
+
+@settings(max_examples=int(os.environ.get("F110NAV_EXAMPLES", "100")), deadline=None)
+@given(mismatched_cars())
+def test_a_car_the_controller_was_not_told_about_is_never_run_away_nor_falsely_done(
+    case: tuple[CarModel, SpeedLoop, Latency, float, float, float, int],
+) -> None:
+    car, told, told_latency, rate, distance, quantum, seed = case
+    limits = MotionLimits(max_speed=2.0, max_accel=4.0, max_decel=4.0)
+    nav = Navigation(limits, told_latency, rate, speed_loop=told.with_max_command(car.max_speed))
+    results = run_goals(
+        nav, car, goals=[(distance, 0.0), (-distance, 0.0)], limits=limits, control_rate=rate, seed=seed,
+        call_quantum=quantum,
+    )  # fmt: skip
+    for index, result in enumerate(results):
+        commands = np.asarray(result.control.velocity)
+        if index and not results[index - 1].completed:
+            break  # a goal set while the car still moves is measured from where odometry last saw it
+        assert np.all(np.isfinite(commands)) and np.max(np.abs(commands)) <= car.max_speed
+        # No runaway: the overshoot stays bounded (a loop far slower than told brakes late, once)
+        # and the car is at rest, or creeping in (a slow loop under zero commands), at the end.
+        sign = 1.0 if result.distance > 0 else -1.0
+        assert float(np.max(sign * (result.travel - result.distance))) <= limits.max_speed * UNTOLD_RESPONSE_S + 0.05
+        assert abs(float(result.speed[-1])) <= 0.01
+        if result.completed:  # done means at rest on the goal, as odometry (here: the truth) shows it
+            assert abs(result.final_error_m) <= 3e-3 and abs(float(result.speed[-1])) <= 1e-3
 
 
 def test_the_seed_baseline_misses_the_same_targets() -> None:

@@ -143,9 +143,10 @@ def test_ends_with_exact_zeros_and_stays_done() -> None:
 
 
 def test_a_residual_error_is_corrected_with_a_gentle_move() -> None:
-    # The controller underestimates the actuation latency, so it first stops a little long.
+    # The controller underestimates the actuation latency (and may not learn it), so it first
+    # stops a little long.
     car = exact_ut().with_changes(latency=Latency(0.0, 0.03))
-    nav = ut_nav()
+    nav = ut_nav(adapt=False)
     result = run_drive(nav, car, distance=1.0, limits=LIMITS, control_rate=20.0)
     assert result.completed
     assert abs(result.final_error_m) <= 1e-3
@@ -153,6 +154,17 @@ def test_a_residual_error_is_corrected_with_a_gentle_move() -> None:
     assert moves_back, "expected a correction backwards"
     assert max(abs(v) for v in moves_back) <= 0.5  # gentle: well under the speed limit
     assert not result.violations
+
+
+def test_learning_the_dead_time_makes_the_correction_unneeded() -> None:
+    # The same car: the learner finds the 30 ms it was not told before the car brakes.
+    car = exact_ut().with_changes(latency=Latency(0.0, 0.03))
+    nav = ut_nav()
+    result = run_drive(nav, car, distance=1.0, limits=LIMITS, control_rate=20.0)
+    assert result.completed and abs(result.final_error_m) <= 1e-3
+    assert min(result.control.velocity) >= 0.0  # no move back
+    assert nav.learned is not None and nav.learned.active
+    assert nav.learned.dead_time == pytest.approx(0.03, abs=0.003)
 
 
 # -- from any state ---------------------------------------------------------------------------

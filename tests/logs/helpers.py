@@ -20,6 +20,7 @@ from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from f110nav import DriveCommand, NavStatus
+from f110nav.core.navigation import learned_fields
 from f110nav.logs.definitions import custom_msg_definitions
 from f110nav.logs.identify import SpeedLog
 from f110nav.logs.recorder import LOG_EPOCH_S, typestore
@@ -123,6 +124,7 @@ def status_message(store: Any, t: float, status: NavStatus, command: DriveComman
         measured_position=status.measured_position, predicted_position=status.predicted_position,
         predicted_speed=status.predicted_speed, distance_to_go=status.distance_to_go,
         command_velocity=command.velocity, done=status.done, rejected_odometry=status.rejected_odometry,
+        **learned_fields(status),
     )  # fmt: skip
 
 

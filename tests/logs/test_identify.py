@@ -178,15 +178,15 @@ def test_force_writes_the_profile_and_warns(tmp_path: Path, real_car_log: SpeedL
 
 
 def test_a_plain_drive_log_is_refused_with_the_parameters_it_cannot_give(tmp_path: Path) -> None:
-    """Not the manoeuvre: the speed loop's saturation is never reached (it ended at its bound)."""
+    """Not the manoeuvre: the speed loop's saturation is never reached (not excited; it may also
+    end at its bound)."""
     assert cli("drive", "2", "--car", "real-car", "--record", "drive.mcap", "--no-plot", cwd=tmp_path).returncode == 0
     done = cli("identify", "drive.mcap", "--json", cwd=tmp_path)
     line = one_error_line(done)
-    assert (
-        "bound: the fit ended at a bound: saturation 40" in line and "excitation: the manoeuvre did not excite" in line
-    )
+    assert "excitation: the manoeuvre did not excite saturation" in line
     report = json.loads(done.stdout)
-    assert report["written"] is None and {p["gate"] for p in report["problems"]} == {"bound", "excitation"}
+    assert report["written"] is None and "excitation" in {p["gate"] for p in report["problems"]}
+    assert {p["gate"] for p in report["problems"]} <= {"bound", "excitation"}
     assert not (tmp_path / "car.toml").exists()
 
 

@@ -134,7 +134,8 @@ def test_the_one_time_csv_is_read_with_its_bias_stated(tmp_path: Path, excitatio
     write_shared_time_csv(path, excitation_log)
     log = read_drive_log(path)
     assert log.command.size == excitation_log.odom_time.size  # a command on every odometry row
-    assert len(log.notes) == 1 and "one odometry period (25.0 ms here) late" in log.notes[0]
+    period_ms = 1000.0 * float(np.median(np.diff(excitation_log.odom_time)))
+    assert len(log.notes) == 1 and f"one odometry period ({period_ms:.1f} ms here) late" in log.notes[0]
     assert "t_cmd and t_odom" in log.notes[0]
 
 

@@ -21,7 +21,14 @@ from numpy.typing import NDArray
 from f110nav.core.batch_law import BatchPlan
 from f110nav.core.control_law import StepPlan
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
-from f110nav.core.navigation import _FOREVER_S, _REST_SAMPLES, LATENCY_DOUBT, LIMIT_CYCLE_REVERSALS, open_loop_move
+from f110nav.core.navigation import (
+    _FOREVER_S,
+    _REST_SAMPLES,
+    LATENCY_DOUBT,
+    LIMIT_CYCLE_REVERSALS,
+    open_loop_move,
+    rest_mean_error,
+)
 from f110nav.core.prediction import TIME_EPS
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.core.vector_loop import Array, VectorLoop
@@ -201,7 +208,8 @@ class BatchNavigation:
         settled = (np.abs(roll) <= 0.01 * self.tolerance) | (speed == 0.0)
         done |= settled & _rest_confirms(sub.rest, goal, self.tolerance)
         stopped = (np.abs(speed) <= self.rest_speed) & zero_since
-        settle = ~done & ~guard & (np.abs(to_go) <= self.tolerance) & (stopped | sub._quiet(speed))
+        landing = to_go - np.where(speed != 0.0, roll, 0.0)  # where zero commands leave each car
+        settle = ~done & ~guard & (np.abs(landing) <= self.tolerance) & (stopped | sub._quiet(speed))
         velocity = np.zeros(idx.size)
         drive = np.flatnonzero(~done & ~settle & ~guard)
         if drive.size:
@@ -217,10 +225,12 @@ class BatchNavigation:
             if done[i]:
                 moves.clear()
                 continue
-            if not moves and at_rest[i] and sub.rest[0, i] >= _REST_SAMPLES:
+            decided = rest_mean_error(*sub.rest[:, i]) <= 0.5 * self.tolerance and bool(settled[i])
+            left = float(goal[i] - sub.rest[3, i] / sub.rest[0, i]) if decided else float(to_go[i])
+            if not moves and at_rest[i] and decided and abs(left) > self.tolerance:
                 limits, loop = sub.model[i]
                 car_plan = StepPlan.build(limits, loop, self.period)
-                moves.extend(open_loop_move(car_plan, self.tolerance, float(to_go[i]), float(speed[i])))
+                moves.extend(open_loop_move(car_plan, self.tolerance, left, float(speed[i])))
             if moves:
                 velocity[i], phase[i] = moves.pop(0), BatchPhase.CORRECT
             else:

@@ -189,7 +189,7 @@ _RESTING_SPEED = 1e-3
 #: Consecutive messages beyond the jump threshold, with one offset, that make a jump.
 _JUMP_MESSAGES = 2
 #: The process noise grows up to this factor while the model disagrees with odometry.
-_MAX_NOISE_BOOST = 400.0
+_MAX_NOISE_BOOST = 1e4
 #: Floor of the measured stamp jitter [s].
 _MIN_JITTER = 2e-4
 #: Process noise [m/s per sqrt(s)] while the car follows commands we did not send.
@@ -231,6 +231,7 @@ class ArcEstimator:
         self.noise = noise if noise is not None else odometry_noise(config)
         self.jump_threshold = jump_threshold  # m: innovations no plausible motion explains
         self._boost = 1.0  # process noise factor, from the recent normalized innovations
+        self._bias = 0.0  # running mean of the normalized position innovations
         self._disagree = 0  # consecutive messages beyond the gate (but below a jump)
         self._t: float | None = None
         self._s = 0.0
@@ -316,9 +317,12 @@ class ArcEstimator:
             self._psv = 0.0
         else:
             self._disagree = 0
-        s_total = self._pss + r_ss
-        nis = innovation * innovation / s_total
-        self._boost = min(max(self._boost + (nis - self._boost) / 8.0, 1.0), _MAX_NOISE_BOOST)
+        # A model that is off shows as innovations of one sign: while their running mean stays
+        # beyond one standard deviation, the process noise doubles each message (the filter
+        # leans on odometry); once they average out, it relaxes.
+        self._bias += (innovation / math.sqrt(self._pss + r_ss) - self._bias) / 4.0
+        factor = 2.0 if abs(self._bias) > 1.0 else 0.7
+        self._boost = min(max(self._boost * factor, 1.0), _MAX_NOISE_BOOST)
         self._correct(position - s_pred, speed - v_pred, r_ss, r_vv)
         return Verdict.ACCEPTED
 

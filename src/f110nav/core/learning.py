@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from f110nav.core.limits import Latency
 from f110nav.core.odometry_noise import OdometryNoise
-from f110nav.core.prediction import TIME_EPS
+from f110nav.core.prediction import TIME_EPS, CommandHistory, predict
 from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, Scaled, SpeedLoop
 
 Array = NDArray[np.float64]
@@ -56,7 +56,7 @@ BATCH = 64
 #: Informative horizons kept (oldest dropped first), fitted on (the newest), and needed for a fit.
 _WINDOW = 240
 _FIT_HORIZONS = 80
-_QUICK_HORIZONS = 40
+_QUICK_HORIZONS = 32
 _MIN_HORIZONS = 6
 #: New informative horizons that start a quick refit while driving (a full one starts whenever
 #: the car stands with new data).
@@ -299,7 +299,9 @@ class CarLearner:
         noise_s = noise_s + (0.03 * change * (data[:, 2] - data[:, 0])) ** 2 + (0.001 * np.abs(data[:, 4])) ** 2
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
         problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
-        told_cost = float(problem.cost(self._told[None, :])[0])
+        # The told model is scored as told (not through the family, which only approximates a
+        # rate limit or an ideal loop): a family member must beat the model itself.
+        told_cost = problem.exact_cost(self.told_loop)
         centre = self._best if self._fitted_on else self._told
         offsets = np.linspace(self._lower[0], self._upper[0], 21 if full else 11)
         grid = []
@@ -457,6 +459,21 @@ class _Problem:
             self.effect, self.t0 - margin, side="right"
         )
         self.segments = int(np.max(spans, initial=0)) + 2
+
+    def exact_cost(self, loop: SpeedLoop) -> float:
+        """The data cost of `loop` itself at the told dead time (the prior adds nothing there)."""
+        history = CommandHistory(horizon=math.inf)  # every command of the fit, never pruned
+        for t, u in zip(self.effect, self.velocity, strict=True):
+            history.record(float(t), float(u))
+        total = 0.0
+        for t0, v0, t1, dv, ds, w_v, w_s in zip(
+            self.t0, self.v0, self.t1, self.dv, self.ds, self.w_v, self.w_s, strict=True
+        ):
+            s, v = predict(
+                position=0.0, speed=float(v0), measured_at=float(t0), until=float(t1), history=history, loop=loop
+            )
+            total += (v - v0 - dv) ** 2 * w_v + (s - ds) ** 2 * w_s
+        return float(total)
 
     def cost(self, candidates: Array) -> Array:
         """Sum of squared normalized horizon errors plus the prior's cost, per candidate."""

@@ -441,10 +441,16 @@ class Navigation:
             # dead time longer; and judge where a slow loop will roll to, not where it is.
             at_rest = at_rest and self._history.all_zero_since(measured_at - LATENCY_DOUBT * self.latency.total)
             # ... and only once the odometry has had its say (the rest window is full enough).
-            settled = at_rest and sure and self._rest.samples >= _REST_SAMPLES
-            return self._correct_from_rest(now, goal - position, settled, position, speed)
+            # ... and only once the odometry has had its say: the rest window's mean known to
+            # tolerance / 2. The correction is what the odometry says is left.
+            # A lagging loop must have rolled out (under zero commands it creeps on).
+            decided = self._rest.decided(self.tolerance) and self._settled(speed)
+            to_rest = goal - self._rest.mean if decided else goal - position
+            return self._correct_from_rest(now, to_rest, at_rest and decided, position, speed)
+        # Where zero commands leave the car: a lagging loop still rolls on from a small speed.
+        roll = self._loop.propagate(speed, 0.0, _FOREVER_S)[1] if speed else 0.0
         stopped = abs(speed) <= self.rest_speed and self._history.all_zero_since(measured_at)
-        if abs(to_go) <= self.tolerance and (stopped or self._quiet(speed)):
+        if abs(to_go - roll) <= self.tolerance and (stopped or self._quiet(speed)):
             return self._hold(now, Phase.SETTLE, "stopped at the goal, waiting for odometry", position, speed)
         if stopped and not sure and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
             return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
@@ -585,6 +591,8 @@ class Navigation:
         if not self._playback:
             if not settled:
                 return self._hold(now, Phase.SETTLE, "limit cycle: coming to rest before a correction", position, speed)
+            if abs(to_go) <= self.tolerance:
+                return self._hold(now, Phase.SETTLE, "at rest within tolerance, confirming", position, speed)
             self._playback.extend(self._open_loop_move(to_go, speed))
             if not self._playback:
                 return self._hold(now, Phase.SETTLE, "at rest, correction below resolution", position, speed)
@@ -592,7 +600,11 @@ class Navigation:
         return self._send(now, velocity, Phase.CORRECT, "open-loop correction from rest", position, speed, 0.0)
 
     def _open_loop_move(self, distance: float, speed: float) -> list[float]:
-        return open_loop_move(self._plan, self.tolerance, distance, speed)
+        """The guard's correction, timed as the calls come (see `_hold_time`)."""
+        first = self._hold_time()
+        gaps = [b - a for a, b in itertools.pairwise(self._calls)]
+        holds = [first, gaps[-1]] if len(gaps) >= 4 and first == gaps[-2] else [first]
+        return open_loop_move(self._plan, self.tolerance, distance, speed, holds)
 
     def _measurement(self) -> tuple[float, float, float, float]:
         """(time [s], position [m], speed [m/s], position std [m]) of the newest state known,
@@ -681,9 +693,29 @@ class _RestWindow:
     def samples(self) -> int:
         return round(self._sums[0])
 
+    @property
+    def mean(self) -> float:
+        """Mean position [m] of the window (nan while empty)."""
+        n, ss = self._sums[0], self._sums[3]
+        return ss / n if n else math.nan
+
+    def decided(self, tolerance: float) -> bool:
+        """Enough samples, their mean known to `tolerance` / 2: a stop or a correction can be judged."""
+        return rest_mean_error(*self._sums) <= 0.5 * tolerance
+
     def confirms(self, goal: float, tolerance: float) -> bool:
         """At rest within `tolerance` [m] of `goal` [m]? See `rest_confirms`."""
         return rest_confirms(*self._sums, goal=goal, tolerance=tolerance)
+
+
+def rest_mean_error(n: float, st: float, stt: float, ss: float, sss: float, sts: float) -> float:
+    """Standard error [m] of the rest window's mean: the samples' spread, inflated for few of
+    them (inf below _REST_SAMPLES)."""
+    if n < _REST_SAMPLES:
+        return math.inf
+    mean = ss / n
+    spread = math.sqrt(max(sss - n * mean * mean, 0.0) / (n - 1.0)) * (1.0 + 2.0 / math.sqrt(n))
+    return spread / math.sqrt(n)
 
 
 def rest_confirms(
@@ -693,11 +725,8 @@ def rest_confirms(
     them, their mean within `tolerance` of `goal` and known to tolerance / 2 (the spread of the
     samples, inflated for few of them), and no creep: the fitted slope moves the car less than
     tolerance / 4 (plus two standard errors) across the window."""
-    if n < _REST_SAMPLES:
-        return False
-    mean = ss / n
-    spread = math.sqrt(max(sss - n * mean * mean, 0.0) / (n - 1.0)) * (1.0 + 2.0 / math.sqrt(n))
-    error = spread / math.sqrt(n)
+    error = rest_mean_error(n, st, stt, ss, sss, sts)
+    mean = ss / n if n else math.nan
     if error > 0.5 * tolerance or abs(goal - mean) > tolerance:
         return False
     sxx = stt - st * st / n
@@ -727,18 +756,22 @@ def _close_loops(a: SpeedLoop, b: SpeedLoop) -> bool:
     return True
 
 
-def open_loop_move(plan: StepPlan, tolerance: float, distance: float, speed: float) -> list[float]:
+def open_loop_move(
+    plan: StepPlan, tolerance: float, distance: float, speed: float, holds: Sequence[float] = ()
+) -> list[float]:
     """Commands that take the plan's speed-loop model from `speed` [m/s] over `distance` [m] to
     rest, in minimum time within the limits: the control law run on the model instead of odometry
-    (the limit-cycle guard's correction; `BatchNavigation` uses it too)."""
+    (the limit-cycle guard's correction; `BatchNavigation` uses it too). `holds` [s]: how long
+    each command will hold, repeating (calls that alternate 30 / 20 ms); default one period."""
     loop, moved, commands = plan.loop, 0.0, []
-    for _ in range(round(_LONGEST_MOVE_S / plan.period)):
-        target = plan.target_speed(distance - moved, speed, snap=0.1 * tolerance)
-        command = loop.command_for(speed, target, plan.period)
+    for k in range(round(_LONGEST_MOVE_S / plan.period)):
+        hold = holds[k % len(holds)] if holds else plan.period
+        target = plan.target_speed(distance - moved, speed, snap=0.1 * tolerance, hold=hold)
+        command = loop.command_for(speed, target, hold)
         if command == 0.0 and speed == 0.0 and target == 0.0:
             break
         commands.append(command)
-        speed, step = loop.propagate(speed, command, plan.period)
+        speed, step = loop.propagate(speed, command, hold)
         moved += step
         if target == 0.0 and _quiet(loop, plan.period, tolerance, speed):
             commands.append(0.0)
