@@ -41,13 +41,16 @@ from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, Scaled, Spee
 
 Array = NDArray[np.float64]
 
-#: Parameters: dead-time offset [s], ln tau_up, ln tau_down, ln saturation, ln rest_gain, ln gain.
+#: Parameters: dead-time offset [s], ln tau_up, ln (tau_down / tau_up), ln saturation, ln rest_gain,
+#: ln odometry gain. The braking constant is carried as a ratio to the one speeding up: what an
+#: acceleration shows of the loop's speed holds for its braking too, until braking says otherwise.
 _N = 6
 #: Below this time constant [s] a learned loop is a rate limit (its lag is below a 5 ms tick).
 RATE_LIMITED_TAU_S = 0.004
 #: Where a rate-limited or ideal loop sits in the family: a lag far below any control period.
 _RL_TAU_S = 0.001
 _TAU = (math.log(0.0008), math.log(3.0))
+_RATIO = (math.log(0.05), math.log(20.0))
 _SAT = (math.log(0.5), math.log(80.0))
 _REST = (math.log(0.05), 0.0)
 _GAIN = (math.log(0.8), math.log(1.25))
@@ -61,6 +64,8 @@ _MIN_HORIZONS = 6
 #: New informative horizons that start a quick refit while driving (a full one starts whenever
 #: the car stands with new data).
 _REFIT_AFTER = 20
+#: A horizon the model in use misses by more than this (squared, normalized) triggers a refit.
+_SURPRISE = 16.0
 #: A fitted model is used once its score is below this fraction of the told model's.
 _BETTER = 0.6
 #: ... and the told model misses the data by more than the noise (its mean squared
@@ -79,6 +84,7 @@ _PRIOR_DEAD = 0.3
 _PRIOR_TAU = 0.5
 _PRIOR_TAU_NONE = 3.0
 _PRIOR_SAT = 0.4
+_PRIOR_RATIO = 0.7
 _PRIOR_REST = 1.0
 _PRIOR_GAIN = 0.03
 
@@ -146,13 +152,14 @@ class CarLearner:
         self.noise = noise
         self._max_command = loop.max_command
         span = max(0.6 * latency.total, 2.0 * period)
-        self._lower = np.array([max(-latency.total - 0.005, -span), _TAU[0], _TAU[0], _SAT[0], _REST[0], _GAIN[0]])
-        self._upper = np.array([span, _TAU[1], _TAU[1], _SAT[1], _REST[1], _GAIN[1]])
+        self._lower = np.array([max(-latency.total - 0.005, -span), _TAU[0], _RATIO[0], _SAT[0], _REST[0], _GAIN[0]])
+        self._upper = np.array([span, _TAU[1], _RATIO[1], _SAT[1], _REST[1], _GAIN[1]])
         self._told, self._prior_sd = _prior(loop, latency, period)
         self._told = np.clip(self._told, self._lower, self._upper)
         self._horizon = max(latency.total + period, 2.0 * period, 0.05)
         self._recent: deque[tuple[float, float, float]] = deque()  # (time [s], position [m], speed [m/s])
         self._commands: deque[tuple[float, float]] = deque()  # (effect time [s], velocity [m/s])
+        self._history = CommandHistory(horizon=2.0 * self._horizon + 2.0 * span + 1.0)  # the same, for `predict`
         self._data: deque[tuple[float, float, float, float, float, float]] = deque(maxlen=_WINDOW)
         self._new = 0  # informative horizons since the last fit started
         self._fit: Iterator[None] | None = None
@@ -233,6 +240,7 @@ class CarLearner:
         if commands and abs(commands[-1][1] - velocity) <= 1e-9 * (1.0 + abs(velocity)):
             return  # the same command again (to the last bits) changes nothing
         commands.append((effect_time, velocity))
+        self._history.record(effect_time, velocity)
 
     def observe(self, time: float, position: float, speed: float) -> None:
         """One odometry measurement at `time` [s] (the told frame: stamp minus the told sensor
@@ -256,6 +264,15 @@ class CarLearner:
             return
         self._data.append((t0, v0, time, speed - v0, position - s0, speed))
         self._new += 1
+        # A horizon the model in use misses by far (braking far weaker than it thinks, say)
+        # calls for a refit now, not after the usual count.
+        s_pred, v_pred = predict(
+            position=0.0, speed=v0, measured_at=t0 - self.offset, until=time - self.offset,
+            history=self._history, loop=self.loop(),
+        )  # fmt: skip
+        miss = (v_pred - speed) ** 2 / (2.0 * self.noise.speed_var(speed) + (0.03 * (speed - v0)) ** 2)
+        if miss > _SURPRISE and self._fit is None:
+            self._new = max(self._new, _REFIT_AFTER)
 
     def shift(self, offset: float) -> None:
         """Move the position coordinate by `offset` [m] (a new goal's arc)."""
@@ -309,12 +326,17 @@ class CarLearner:
             for scale in (0.5, 0.7, 1.0, 1.4, 2.0) if full else (1.0,):
                 p = centre.copy()
                 p[0] = offset
-                p[1:3] += math.log(scale)
+                p[1] += math.log(scale)
                 p[3] -= math.log(scale)
                 grid.append(p)
             for kind in _kinds(centre):
                 kind[0] = offset
                 grid.append(kind)
+            for ratio in (0.5, 2.0):  # braking twice as fast, or as slow, as speeding up
+                p = centre.copy()
+                p[0] = offset
+                p[2] += math.log(ratio)
+                grid.append(p)
         grid.append(centre.copy())  # what is in use competes too: a fit never makes it worse
         candidates = np.clip(np.array(grid), self._lower, self._upper)
         costs = np.empty(len(candidates))
@@ -326,7 +348,7 @@ class CarLearner:
         # Refinement: each parameter up and down by its step, a half and a quarter of it, the
         # steps quartering each round (the quick fit refines the dead time and the loop's
         # speed only: both constants and the rate together).
-        steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.3, 0.3, 0.7, 0.02])
+        steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.5, 0.3, 0.7, 0.02])
         moves = range(_N) if full else (0, 1, 2)
         for _ in range(4 if full else 2):
             trial = []
@@ -335,7 +357,6 @@ class CarLearner:
                     p = best.copy()
                     p[k] += size * steps[k]
                     if k == 1 and not full:
-                        p[2] += size * steps[k]
                         p[3] -= size * steps[k]
                     trial.append(p)
             trials = np.clip(np.array(trial), self._lower, self._upper)
@@ -373,7 +394,8 @@ class CarLearner:
     def _as_loop(self, p: Array) -> SpeedLoop:
         """The model of parameters `p`, clean: a rate limit when the lag is negligible, a rest
         gain or an odometry gain only once evident."""
-        tau_up, tau_down, sat, rest, gain = (math.exp(float(x)) for x in p[1:])
+        tau_up, ratio, sat, rest, gain = (math.exp(float(x)) for x in p[1:])
+        tau_down = min(max(tau_up * ratio, 0.0008), 3.0)
         rest = rest if rest < _REST_EVIDENT else 1.0
         gain = gain if abs(gain - 1.0) > _GAIN_EVIDENT else 1.0
         loop: SpeedLoop
@@ -397,10 +419,10 @@ def _prior(loop: SpeedLoop, latency: Latency, period: float) -> tuple[Array, Arr
         tau_up = tau_down = _RL_TAU_S
         rest, tau_sd = 1.0, _PRIOR_TAU_NONE
     mean = np.array(
-        [0.0, math.log(tau_up), math.log(tau_down), math.log(min(sat, 60.0)), math.log(rest), math.log(gain)]
+        [0.0, math.log(tau_up), math.log(tau_down / tau_up), math.log(min(sat, 60.0)), math.log(rest), math.log(gain)]
     )
     dead = max(_PRIOR_DEAD * latency.total, period)
-    sd = np.array([dead, tau_sd, tau_sd, _PRIOR_SAT, _PRIOR_REST, _PRIOR_GAIN])
+    sd = np.array([dead, tau_sd, _PRIOR_RATIO, _PRIOR_SAT, _PRIOR_REST, _PRIOR_GAIN])
     return mean, sd
 
 
@@ -408,11 +430,11 @@ def _kinds(centre: Array) -> list[Array]:
     """The other kinds of loop a car may have, near the told one: a rate limit at the told
     saturation, and lags of 50, 150 and 300 ms speeding up (braking in the told proportion)."""
     out = []
-    ratio = float(centre[2] - centre[1])
     for tau in (_RL_TAU_S, 0.05, 0.15, 0.3):
         p = centre.copy()
         p[1] = math.log(tau)
-        p[2] = p[1] + (ratio if tau > _RL_TAU_S else 0.0)
+        if tau == _RL_TAU_S:
+            p[2] = 0.0
         out.append(p)
     return out
 
@@ -479,7 +501,8 @@ class _Problem:
         """Sum of squared normalized horizon errors plus the prior's cost, per candidate."""
         c = candidates[:, :, None]  # (C, N, 1): broadcast over horizons
         offset = c[:, 0]
-        tau_up, tau_down, sat, rest, gain = (np.exp(c[:, k]) for k in range(1, _N))
+        tau_up, ratio, sat, rest, gain = (np.exp(c[:, k]) for k in range(1, _N))
+        tau_down = np.clip(tau_up * ratio, 0.0008, 3.0)
         start = self.t0[None, :] - offset
         end = self.t1[None, :] - offset
         v = self.v0[None, :] / gain

@@ -43,6 +43,10 @@ _DEFAULT_ESTIMATOR = EstimatorConfig()
 _RAW_NOISE = EstimatorConfig(position_noise=0.0005, speed_noise=0.005)
 #: Messages refused as out of order, in order among themselves, that outvote the newest stamp.
 _OUTVOTE = 3
+#: While the car drives, a learned model replaces the told one only if the told one misses the
+#: data by this much (mean squared normalized horizon error); at rest, whenever it is clearly
+#: better. A drive on a model that is nearly right loses less to a switch than it gains.
+_SWITCH_MOVING = 50.0
 #: Odometry samples at rest needed (at least) and kept (at most) to confirm the stop.
 _REST_SAMPLES = 4
 _REST_WINDOW = 40
@@ -506,8 +510,17 @@ class Navigation:
             return False
         if abs(offset - self._offset) <= 1e-4 and _close_loops(loop, self._loop):
             return False
-        if self._status.phase in (Phase.BRAKE, Phase.CORRECT):
+        if self._status.phase == Phase.CORRECT:
             return False
+        if self._status.phase in _DRIVING and learner.model().score_told < _SWITCH_MOVING:
+            return False  # a told model this close is not worth changing under a drive: at rest
+        if self._status.phase == Phase.BRAKE:
+            # Mid-braking only a model that needs more room to stop than the one in use: the
+            # plan it replaces was braking too late.
+            speed = self._status.predicted_speed
+            room = StepPlan.build(self.limits, loop, self.period).braking_displacement(speed)
+            if abs(room) <= 1.02 * abs(self._plan.braking_displacement(speed)):
+                return False
         self._offset = offset
         if loop is not self._loop:
             self._loop = loop
