@@ -60,9 +60,13 @@ def test_random_drives_stop_within_a_millimetre_in_near_minimum_time(
     assert "correct" not in result.control.phase  # the limit-cycle guard stays out of a known car's way
 
 
-#: The longest response a car here may have that its controller was not told [s] (a 0.3 s lag
-#: told "no lag"): past the goal by more than max speed times this, plus 5 cm, is a runaway.
-UNTOLD_RESPONSE_S = 0.3
+def untold_response_s(car: CarModel, told_latency: Latency, rate: float) -> float:
+    """How late [s] a car may answer a brake it was not told about: its own braking lag (a
+    first-order loop's tau_down; a controller told a rate limit plans none), the dead time it
+    was told wrong, and two control periods to notice. Past the goal by more than max speed
+    times this, plus 5 cm, is a runaway."""
+    lag = car.speed_loop.tau_down if isinstance(car.speed_loop, FirstOrder) else 0.0
+    return lag + abs(car.latency.total - told_latency.total) + 2.0 / rate
 
 
 @st.composite
@@ -124,7 +128,8 @@ def test_a_car_the_controller_was_not_told_about_is_never_run_away_nor_falsely_d
         # No runaway: the overshoot stays bounded (a loop far slower than told brakes late, once)
         # and the car is at rest, or creeping in (a slow loop under zero commands), at the end.
         sign = 1.0 if result.distance > 0 else -1.0
-        assert float(np.max(sign * (result.travel - result.distance))) <= limits.max_speed * UNTOLD_RESPONSE_S + 0.05
+        overshoot = float(np.max(sign * (result.travel - result.distance)))
+        assert overshoot <= limits.max_speed * untold_response_s(car, told_latency, rate) + 0.05
         assert abs(float(result.speed[-1])) <= 0.01
         if result.completed:  # done means at rest on the goal, as odometry (here: the truth) shows it
             assert abs(result.final_error_m) <= 3e-3 and abs(float(result.speed[-1])) <= 1e-3

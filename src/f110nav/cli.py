@@ -778,16 +778,19 @@ def ros_nav(
             plan = (data[:, 0], data[:, 1])
         except (OSError, ValueError, IndexError) as error:
             fail(f"--maneuver {str(maneuver)!r} is not a t,cmd_velocity CSV ({error})")
-    run_nav_node(
-        settings,
-        goal=None if goal is None else (goal, curvature),
-        car=profile,
-        args=["f110nav", *ctx.args],
-        record=None if record is None else str(record),
-        maneuver=plan,
-        cpu=cpu,
-        learned=None if learned is None else str(learned),
-    )
+    try:
+        run_nav_node(
+            settings,
+            goal=None if goal is None else (goal, curvature),
+            car=profile,
+            args=["f110nav", *ctx.args],
+            record=None if record is None else str(record),
+            maneuver=plan,
+            cpu=cpu,
+            learned=None if learned is None else str(learned),
+        )
+    except ConfigError as error:  # a --ros-args -p value the node refuses
+        fail(f"parameter {error}")
 
 
 @ros_app.command("sim", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})

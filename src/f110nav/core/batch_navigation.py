@@ -24,6 +24,7 @@ from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
 from f110nav.core.navigation import (
     _FOREVER_S,
     _REST_SAMPLES,
+    _SNAP,
     LATENCY_DOUBT,
     LIMIT_CYCLE_REVERSALS,
     open_loop_move,
@@ -215,7 +216,8 @@ class BatchNavigation:
         if drive.size:
             plan = sub.plan if drive.size == idx.size else sub.plan.take(drive)
             previous = sub.target[drive]
-            target = plan.target_speed(to_go[drive], speed[drive], np.full(drive.size, 0.1 * self.tolerance), previous)
+            snap = np.full(drive.size, _SNAP * self.tolerance)
+            target = plan.target_speed(to_go[drive], speed[drive], snap, previous)
             command = plan.loop.command_for(speed[drive], target, plan.period)
             velocity[drive] = np.where(np.isfinite(command), command, 0.0)
             self._watch_for_limit_cycle(idx[drive], velocity[drive])

@@ -17,7 +17,7 @@ increasing, so one bisection finds the exact root.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from f110nav.core.limits import MotionLimits
 from f110nav.core.speed_loop import SpeedLoop
@@ -101,8 +101,18 @@ class StepPlan:
         `previous` [m/s]: the target of the period before. The targets themselves then change
         by no more than the limits allow, so a prediction that is a little off (the car's speed
         is known only through odometry and a model) cannot turn into a step beyond them; if the
-        two disagree by more than a period's change, the prediction wins.
+        two disagree by more than a period's change, the prediction wins. A previous target
+        above the speed limit (the limit was lowered mid-drive) comes down to it at the
+        deceleration limit, never in a step.
         """
+        if previous is not None and abs(previous) > self.max_speed:
+            ramp = max(abs(previous) - self.down * (1.0 if hold is None else hold / self.period), self.max_speed)
+            return replace(self, max_speed=ramp)._target_speed(remaining, v0, snap, hold, previous)
+        return self._target_speed(remaining, v0, snap, hold, previous)
+
+    def _target_speed(
+        self, remaining: float, v0: float, snap: float, hold: float | None, previous: float | None
+    ) -> float:
         if hold is not None and abs(hold - self.period) <= 1e-12:
             hold = None
         lo, hi = self.reachable(v0, hold)

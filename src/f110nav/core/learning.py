@@ -266,7 +266,7 @@ class CarLearner:
         self._new += 1
         # A horizon the model in use misses by far (braking far weaker than it thinks, say)
         # calls for a refit now, not after the usual count.
-        s_pred, v_pred = predict(
+        _, v_pred = predict(
             position=0.0, speed=v0, measured_at=t0 - self.offset, until=time - self.offset,
             history=self._history, loop=self.loop(),
         )  # fmt: skip
@@ -349,8 +349,13 @@ class CarLearner:
         # steps quartering each round (the quick fit refines the dead time and the loop's
         # speed only: both constants and the rate together).
         steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.5, 0.3, 0.7, 0.02])
-        moves = range(_N) if full else (0, 1, 2)
-        for _ in range(4 if full else 2):
+        moves = list(range(_N)) if full else [0, 1, 2, 3]
+        # The odometry's gain shows only where the speed holds still (at cruise): an
+        # acceleration is explained as well by a slower loop read a little high.
+        steady = np.abs(data[:, 3]) <= 0.02 * np.abs(data[:, 5]) + 0.005
+        if int(np.count_nonzero(steady & (np.abs(data[:, 5]) >= 0.2))) < _MIN_HORIZONS and 5 in moves:
+            moves.remove(5)
+        for _ in range(4 if full else 3):
             trial = []
             for k in moves:
                 for size in (1.0, 0.5, 0.25, -0.25, -0.5, -1.0):
@@ -359,6 +364,15 @@ class CarLearner:
                     if k == 1 and not full:
                         p[3] -= size * steps[k]
                     trial.append(p)
+            # The dead time trades against the loop's speed (a later, quicker response looks
+            # alike): moves along that valley, which one parameter at a time cannot follow.
+            for k in (1, 3):
+                for sign in (1.0, -1.0):
+                    for size in (1.0, 0.5, 0.25, -0.25, -0.5, -1.0):
+                        p = best.copy()
+                        p[0] += size * steps[0]
+                        p[k] += sign * size * steps[k]
+                        trial.append(p)
             trials = np.clip(np.array(trial), self._lower, self._upper)
             trial_costs = problem.cost(trials)
             i = int(np.argmin(trial_costs))

@@ -47,6 +47,10 @@ _OUTVOTE = 3
 #: data by this much (mean squared normalized horizon error); at rest, whenever it is clearly
 #: better. A drive on a model that is nearly right loses less to a switch than it gains.
 _SWITCH_MOVING = 50.0
+#: Share of the tolerance within which a stop commanded now counts as arriving: the last
+#: fraction of a millimetre is not worth a creep of two periods (a car that integrates its
+#: speed differently from the model, the UT AUTOmata simulator's end-of-step, falls that short).
+_SNAP = 0.25
 #: Odometry samples at rest needed (at least) and kept (at most) to confirm the stop.
 _REST_SAMPLES = 4
 _REST_WINDOW = 40
@@ -281,6 +285,61 @@ class Navigation:
             self._estimator.shift(offset)
             self._goal = goal + self._estimator.estimate().position
 
+    def reconfigure(
+        self,
+        *,
+        limits: MotionLimits | None = None,
+        latency: Latency | None = None,
+        control_rate: float | None = None,
+        speed_loop: SpeedLoop | None = None,
+        tolerance: float | None = None,
+        odom_timeout: float | None = None,
+    ) -> None:
+        """Change settings mid-drive (a ROS parameter set while the car moves), in place.
+
+        The goal, the progress along it, the odometry and the commands sent carry over, so
+        the stop lands where it would have; a lowered speed limit is reached at max_decel.
+        What was learned of the car is kept unless the told car (latency, speed loop) changed:
+        it was learned relative to that. Values are checked as the constructor checks them
+        (ConfigError naming the field); on an error nothing changes.
+        """
+        limits = self.limits if limits is None else limits
+        latency = self.latency if latency is None else latency
+        loop = self.speed_loop if speed_loop is None else speed_loop
+        rate = self.control_rate if control_rate is None else control_rate
+        tol = self.tolerance if tolerance is None else tolerance
+        timeout = self.odom_timeout if odom_timeout is None else odom_timeout
+        Navigation(  # validates every value, and their combination, as a new controller would
+            limits, latency, rate, speed_loop=loop, estimator=None, tolerance=tol, odom_timeout=timeout,
+            rearm_distance=max(self.rearm_distance, tol), adapt=False, command_timeout=self.command_timeout,
+        )  # fmt: skip
+        if self._goal is not None and abs(self._curvature) > limits.max_curvature:
+            allowed = f"at least {abs(self._curvature):g} 1/m while the goal in progress turns that tight"
+            raise ConfigError("max_curvature", allowed, limits.max_curvature)
+        told_changed = latency != self.latency or loop != self.speed_loop
+        if not told_changed and (limits, float(rate), float(tol), float(timeout)) == (
+            self.limits, self.control_rate, self.tolerance, self.odom_timeout,
+        ):  # fmt: skip
+            return  # the values in force: nothing to do
+        shift = latency.actuation - self.latency.actuation
+        self.limits, self.control_rate, self.period = limits, float(rate), 1.0 / float(rate)
+        self.tolerance, self.odom_timeout = float(tol), float(timeout)
+        self.rearm_distance = max(self.rearm_distance, self.tolerance)
+        self._calls.clear()  # the hold time is measured afresh from the new call pattern
+        doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
+        threshold = limits.max_speed * (doubt + self.period) + 0.05
+        renew = told_changed or threshold != self._jump_threshold
+        self._jump_threshold = threshold
+        if told_changed:
+            self.latency, self.speed_loop, self._loop, self._offset = latency, loop, loop, 0.0
+            self._history.retime(shift, horizon=1.0 + latency.total + doubt + self.odom_timeout)
+            if self._learner is not None:
+                self._learner = CarLearner(loop, latency, self.period, noise=self._noise)
+            self._rest.clear()  # its times were measurement times under the old dead time
+        if self._estimator is not None and renew:
+            self._estimator = self._new_estimator()  # from the next message, with the new model
+        self._plan = StepPlan.build(limits, self._loop, self.period)
+
     def update_odometry(
         self,
         loc: Sequence[float],
@@ -459,7 +518,7 @@ class Navigation:
         if stopped and not sure and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
             return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
         previous = self._status.target_speed if self._status.phase in _DRIVING and not replanned else None
-        target = self._plan.target_speed(to_go, speed, snap=0.1 * self.tolerance, hold=hold, previous=previous)
+        target = self._plan.target_speed(to_go, speed, snap=_SNAP * self.tolerance, hold=hold, previous=previous)
         # Speeding up, the command assumes the car may be faster than the model (it only gets
         # there later if not); slowing down it assumes the model, since less lead would overshoot.
         speeding_up = abs(target) > abs(speed) and target * speed >= 0.0
@@ -779,7 +838,7 @@ def open_loop_move(
     loop, moved, commands = plan.loop, 0.0, []
     for k in range(round(_LONGEST_MOVE_S / plan.period)):
         hold = holds[k % len(holds)] if holds else plan.period
-        target = plan.target_speed(distance - moved, speed, snap=0.1 * tolerance, hold=hold)
+        target = plan.target_speed(distance - moved, speed, snap=_SNAP * tolerance, hold=hold)
         command = loop.command_for(speed, target, hold)
         if command == 0.0 and speed == 0.0 and target == 0.0:
             break

@@ -42,6 +42,14 @@ class CommandHistory:
         if len(self._sent) > self._start:
             self._sent[-1] = SentCommand(self._sent[-1].effect_time, velocity)
 
+    def retime(self, shift: float, horizon: float | None = None) -> None:
+        """Every command takes effect `shift` [s] later than recorded (the actuation dead time
+        was re-told); `horizon` [s]: keep this much history from now on."""
+        self._times = [t + shift for t in self._times]
+        self._sent = [SentCommand(c.effect_time + shift, c.velocity) for c in self._sent]
+        if horizon is not None:
+            self._horizon = horizon
+
     def clear(self) -> None:
         self._times.clear()
         self._sent.clear()

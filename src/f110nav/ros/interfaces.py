@@ -39,22 +39,44 @@ def interface_sources() -> Path:
     raise InterfaceBuildError("interfaces/ not found: set F110NAV_INTERFACES to the folder with amrl_msgs/")
 
 
+#: The package that is f110nav's own: an installed build older than its `.msg` files is rebuilt.
+_OWN = "f110nav_msgs"
+
+
 def missing_packages() -> list[str]:
-    """Interface packages that do not import in this environment."""
+    """Interface packages that do not import in this environment, and f110nav's own if a message
+    lacks a field its `.msg` file now has (built by an older f110nav)."""
     missing = []
     for name in PACKAGES:
         try:
-            importlib.import_module(f"{name}.msg")
+            module = importlib.import_module(f"{name}.msg")
         except ImportError:
             missing.append(name)
+            continue
+        if name == _OWN and _stale(module, interface_sources() / name / "msg"):
+            missing.append(name)
     return missing
+
+
+def _stale(module: object, folder: Path) -> bool:
+    """Whether a message of `module` lacks a field declared in its `.msg` file in `folder`."""
+    for path in sorted(folder.glob("*.msg")):
+        declared = set()
+        for line in path.read_text(encoding="utf-8").splitlines():
+            words = line.split("#", 1)[0].split()
+            if len(words) >= 2 and "=" not in line.split("#", 1)[0]:
+                declared.add(words[1])
+        message = getattr(module, path.stem, None)
+        if message is None or not declared <= set(message.get_fields_and_field_types()):
+            return True
+    return False
 
 
 def ensure_interfaces(*, prefix: Path | None = None, log: Callable[[str], None] = print) -> list[str]:
     """Build and install every missing package into `prefix` (default: this Python's prefix)."""
     missing = missing_packages()
     if not missing:
-        log("interfaces: all present (" + ", ".join(PACKAGES) + ")")
+        log("interfaces: all present and current (" + ", ".join(PACKAGES) + ")")
         return []
     for tool in ("cmake", "c++"):
         if shutil.which(tool) is None:
@@ -78,6 +100,9 @@ def ensure_interfaces(*, prefix: Path | None = None, log: Callable[[str], None] 
             _run(["cmake", "--build", str(build), "-j", str(os.cpu_count() or 2)], env, name, "build")
             _run(["cmake", "--install", str(build)], env, name, "install")
     importlib.invalidate_caches()
+    for name in missing:  # a rebuilt package must be imported afresh
+        for module in [m for m in sys.modules if m == name or m.startswith(name + ".")]:
+            del sys.modules[module]
     still = missing_packages()
     if still:
         raise InterfaceBuildError(f"built but still not importable: {', '.join(still)} (restart Python?)")

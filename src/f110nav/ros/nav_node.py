@@ -17,17 +17,44 @@ from typing import Any
 import numpy as np
 
 from f110nav.core.learning import LearnedModel
-from f110nav.core.limits import Latency, MotionLimits
+from f110nav.core.limits import MAX_LATENCY_S, Latency, MotionLimits
 from f110nav.core.navigation import DriveCommand, Navigation, learned_fields, validate_goal
-from f110nav.core.speed_loop import speed_loop_from_dict
+from f110nav.core.speed_loop import SpeedLoop, speed_loop_from_dict
 from f110nav.errors import ConfigError, require_range
 from f110nav.ros import configure_environment, odometry_qos, spin_until_signalled
 from f110nav.ros.cdr import CdrError, decode_odometry, encode_ackermann_drive, encode_amrl_drive
 from f110nav.ros.convert import Stamp, curvature_to_steering, seconds_to_stamp, yaw_of
+from f110nav.ros.sources import SourceLock, gid_text
 from f110nav.sim.car import CarModel, OdometryMsg
 from f110nav.sim.presets import estimator_config_for
 
 DRIVE_CONVENTIONS = ("amrl", "ackermann")
+
+#: Every number parameter's range (the core's, under the parameter's own name): a value of the
+#: wrong type or outside it is refused naming both. (low, high, unit, low open).
+_RANGES: dict[str, tuple[float, float, str, bool]] = {
+    "max_speed": (0.0, math.inf, "m/s", True),
+    "max_accel": (0.0, math.inf, "m/s^2", True),
+    "max_decel": (0.0, math.inf, "m/s^2", True),
+    "max_curvature": (0.0, math.inf, "1/m", True),
+    "control_rate": (0.0, 1000.0, "Hz", True),
+    "sensor_latency": (0.0, MAX_LATENCY_S, "s", False),
+    "actuation_latency": (0.0, MAX_LATENCY_S, "s", False),
+    "speed_loop_accel": (0.0, math.inf, "m/s^2", True),
+    "tau_up": (0.0, 10.0, "s", True),
+    "tau_down": (0.0, 10.0, "s", True),
+    "saturation": (0.0, math.inf, "m/s^2", True),
+    "max_command": (0.0, math.inf, "m/s", True),
+    "odometry_scale": (0.5, 2.0, "", False),
+    "tolerance": (0.0, 1.0, "m", True),
+    "odom_timeout": (0.0, 10.0, "s", True),
+    "wheelbase": (0.0, 10.0, "m", True),
+}
+#: Parameters that shape the node itself (its topics and executor): set at start-up only.
+STARTUP_ONLY = ("executor", "odom_topic", "amrl_topic", "ackermann_topic", "goal_topic", "status_topic")
+#: Parameters that change what the drive under way measures or learns: they take effect once
+#: the car has stopped on its goal (the controller is then rebuilt, and learning restarts).
+AT_REST = ("estimator", "adapt", "odometry_scale")
 
 
 @dataclass(frozen=True)
@@ -80,40 +107,77 @@ class NavSettings:
         )
         return replace(base, **changes)
 
+    def changed(self, values: dict[str, Any]) -> NavSettings:
+        """These settings with `values` (parameter name -> value) checked and applied: a number
+        of the wrong type or out of range, a flag that is not true/false, a name that is not a
+        string, each a ConfigError naming the parameter and what it allows."""
+        out: dict[str, Any] = {}
+        for name, value in values.items():
+            current = getattr(self, name)
+            if name in _RANGES:
+                low, high, unit, low_open = _RANGES[name]
+                out[name] = require_range(name, value, low=low, high=high, low_open=low_open, unit=unit)
+            elif isinstance(current, bool):
+                if not isinstance(value, bool):
+                    raise ConfigError(name, "true or false", value)
+                out[name] = value
+            elif not isinstance(value, str):
+                raise ConfigError(name, "a string", value)
+            else:
+                out[name] = value
+        return replace(self, **out)
+
+    def limits(self) -> MotionLimits:
+        return MotionLimits(self.max_speed, self.max_accel, self.max_decel, self.max_curvature)
+
+    def latency(self) -> Latency:
+        return Latency(self.sensor_latency, self.actuation_latency)
+
+    def speed_loop_model(self) -> SpeedLoop:
+        """The speed loop these settings describe (ConfigError naming the bad field)."""
+        params: dict[str, object] = {"model": self.speed_loop, "max_command": self.max_command}
+        if self.speed_loop == "rate_limited":
+            params["accel"] = self.speed_loop_accel
+        elif self.speed_loop == "first_order":
+            params.update(tau_up=self.tau_up, tau_down=self.tau_down, saturation=self.saturation)
+        return speed_loop_from_dict(params)
+
     def build(self, car: CarModel | None = None) -> Navigation:
         """A Navigation for these settings, or ConfigError naming the bad field."""
+        self.changed({name: getattr(self, name) for name in vars(self)})  # every type and range
         if self.drive not in DRIVE_CONVENTIONS:
             raise ConfigError("drive", "one of " + ", ".join(DRIVE_CONVENTIONS), self.drive)
         if self.trigger not in ("timer", "odometry"):
             raise ConfigError("trigger", "timer or odometry", self.trigger)
         if self.executor not in ("single", "events"):
             raise ConfigError("executor", "single or events", self.executor)
-        require_range("wheelbase", self.wheelbase, low=0.0, high=10.0, low_open=True, unit="m")
-        for topic in ("odom_topic", "amrl_topic", "ackermann_topic", "goal_topic", "status_topic"):
-            if not getattr(self, topic):
-                raise ConfigError(topic, "a non-empty topic name", getattr(self, topic))
-        params: dict[str, object] = {"model": self.speed_loop, "max_command": self.max_command}
-        if self.speed_loop == "rate_limited":
-            params["accel"] = self.speed_loop_accel
-        elif self.speed_loop == "first_order":
-            params.update(tau_up=self.tau_up, tau_down=self.tau_down, saturation=self.saturation)
-        loop = speed_loop_from_dict(params)
+        for topic in STARTUP_ONLY[1:]:
+            if not getattr(self, topic).startswith("/") or len(getattr(self, topic)) < 2:
+                raise ConfigError(topic, "an absolute topic name (/name)", getattr(self, topic))
         estimator = estimator_config_for(car) if (car is not None and self.estimator) else None
         if self.estimator and estimator is None:
             from f110nav.core.estimator import EstimatorConfig
 
             estimator = EstimatorConfig()
         return Navigation(
-            limits=MotionLimits(self.max_speed, self.max_accel, self.max_decel, self.max_curvature),
-            latency=Latency(self.sensor_latency, self.actuation_latency),
+            limits=self.limits(),
+            latency=self.latency(),
             control_rate=self.control_rate,
-            speed_loop=loop,
+            speed_loop=self.speed_loop_model(),
             estimator=estimator,
             odometry_scale=self.odometry_scale,
             tolerance=self.tolerance,
             odom_timeout=self.odom_timeout,
             adapt=self.adapt,
         )
+
+    def reconfigure(self, nav: Navigation) -> None:
+        """Carry these settings' live part (limits, latency, rate, speed loop, tolerance,
+        timeout) into `nav` mid-drive, keeping its goal and progress (see Navigation.reconfigure)."""
+        nav.reconfigure(
+            limits=self.limits(), latency=self.latency(), control_rate=self.control_rate,
+            speed_loop=self.speed_loop_model(), tolerance=self.tolerance, odom_timeout=self.odom_timeout,
+        )  # fmt: skip
 
 
 def run_nav_node(
@@ -160,12 +224,17 @@ def run_nav_node(
             adapt=settings.adapt,
         )
         recorder = DriveRecorder(record, epoch=0.0, metadata=drive_settings.to_metadata())
-    node = _make_node(settings, goal, car, recorder, maneuver)
+    try:
+        node = _make_node(settings, goal, car, recorder, maneuver)
+    except BaseException:
+        rclpy.try_shutdown()
+        if recorder is not None:
+            recorder.close()
+        raise
     try:
         spin_until_signalled(node, events=settings.executor == "events")
     finally:
-        node.publish_zero()
-        rclpy.spin_once(node, timeout_sec=0.05)  # let DDS send it
+        node.stop()  # the timer first, then a zero command: the last word, whatever was running
         model = node.nav.learned
         node.destroy_node()
         rclpy.try_shutdown()
@@ -185,69 +254,102 @@ def _make_node(
     import amrl_msgs.msg
     import f110nav_msgs.msg
     import nav_msgs.msg
-    from rcl_interfaces.msg import SetParametersResult
+    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
     from rclpy.clock import ROSClock
+    from rclpy.duration import Duration
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
+    from rclpy.subscription import Subscription
+
+    # Which publisher sent a message: rclpy >= Iron hands it to two-argument callbacks.
+    with_info = hasattr(Subscription, "CallbackType")
 
     class NavNode(Node):  # type: ignore[misc]
         def __init__(self) -> None:
             super().__init__("f110nav_nav")
-            self.settings = settings
+            # Typed by the node, not by rclpy: a wrong type is refused naming the parameter and
+            # its range (rclpy's own refusal names neither), and 2 is as good as 2.0.
+            anything = ParameterDescriptor(dynamic_typing=True)
             for name, value in vars(settings).items():
-                self.declare_parameter(name, value)
-            self.settings = self._read_parameters(settings)
+                self.declare_parameter(name, value, anything)
+            values = {name: self.get_parameter(name).value for name in vars(settings)}
+            self.settings = settings.changed(values)
             self.nav = self.settings.build(car)
             self._goal = goal
-            self._warned_stale = -math.inf
+            self._stopping = False
+            self._rebuild_at_rest = False
+            self._stale_warned = False
             s = self.settings
             self.amrl_pub = self.create_publisher(amrl_msgs.msg.AckermannCurvatureDriveMsg, s.amrl_topic, 10)
             self.ackermann_pub = self.create_publisher(ackermann_msgs.msg.AckermannDriveStamped, s.ackermann_topic, 10)
             self.status_pub = self.create_publisher(f110nav_msgs.msg.NavStatus, s.status_topic, 10)
-            self.create_subscription(nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, odometry_qos(), raw=True)
-            self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
+            self.odom_lock = SourceLock(s.odom_topic, lambda gid: self._publisher_name(s.odom_topic, gid))
+            self.goal_lock = SourceLock(s.goal_topic, lambda gid: self._publisher_name(s.goal_topic, gid))
+            if with_info:
+                self.create_subscription(nav_msgs.msg.Odometry, s.odom_topic, self._on_odom, odometry_qos(), raw=True)
+                self.create_subscription(f110nav_msgs.msg.DriveGoal, s.goal_topic, self._on_goal, 10)
+            else:
+                self.create_subscription(
+                    nav_msgs.msg.Odometry, s.odom_topic, lambda data: self._on_odom(data, None), odometry_qos(),
+                    raw=True,
+                )  # fmt: skip
+                self.create_subscription(
+                    f110nav_msgs.msg.DriveGoal, s.goal_topic, lambda msg: self._on_goal(msg, None), 10
+                )
             self.add_on_set_parameters_callback(self._on_parameters)
             self.timer = self.create_timer(1.0 / s.control_rate, self._on_timer)
+            self.create_timer(1.0, self._check_sources)
             self._odometry_arrived = -math.inf  # node time [s] of the newest odometry message
             self._pending_goal = goal is not None
             self._maneuver_start: float | None = None
             self._unlogged: list[OdometryMsg | tuple[float, float]] = []  # odometry and goals, in order
 
-        def _log_inputs(self) -> None:
-            """Record the odometry and goals the controller got since the last record, in order."""
-            for item in self._unlogged:
-                if isinstance(item, OdometryMsg):
-                    recorder.odometry(item)
-                else:
-                    recorder.goal(*item)
-            self._unlogged.clear()
-
-        def _read_parameters(self, base: NavSettings) -> NavSettings:
-            values = {name: self.get_parameter(name).value for name in vars(base)}
-            return replace(base, **values)
-
+        # -- parameters ---------------------------------------------------------------------
         def _on_parameters(self, params: list[Any]) -> Any:
+            """Check a change whole, then apply it without losing the drive under way."""
             changes = {p.name: p.value for p in params if p.name in vars(self.settings)}
             try:
-                candidate = replace(self.settings, **changes)
-                nav = candidate.build(car)
-            except (ConfigError, TypeError) as error:
+                candidate = self.settings.changed(changes)
+                if candidate == self.settings:
+                    return SetParametersResult(successful=True)  # the values in force: nothing to do
+                for name in STARTUP_ONLY:
+                    if getattr(candidate, name) != getattr(self.settings, name):
+                        allowed = f"set at start-up only (restart the node with --ros-args -p {name}:=...)"
+                        raise ConfigError(name, allowed, getattr(candidate, name))
+                candidate.build(car)  # the whole combination, as a new controller would check it
+                candidate.reconfigure(self.nav)
+            except ConfigError as error:
                 reason = str(error)
                 self.get_logger().warning(f"parameter rejected: {reason}")
                 return SetParametersResult(successful=False, reason=reason)
             if candidate.control_rate != self.settings.control_rate:
                 self.timer.cancel()
                 self.timer = self.create_timer(1.0 / candidate.control_rate, self._on_timer)
+            if any(getattr(candidate, name) != getattr(self.settings, name) for name in AT_REST):
+                self._rebuild_at_rest = True
+                if self._driving():
+                    self.get_logger().info("estimator / adapt / odometry_scale take effect once the car stops")
             self.settings = candidate
-            status = self.nav.status
-            self.nav = nav
-            if status.phase.value not in ("idle", "done"):
-                self._goal = (status.distance_to_go, status.curvature)
-                self._pending_goal = True
+            self._rebuild_if_resting()
             return SetParametersResult(successful=True)
 
-        def _on_odom(self, data: bytes) -> None:
+        def _driving(self) -> bool:
+            return self.nav.status.phase.value not in ("idle", "done")
+
+        def _rebuild_if_resting(self) -> None:
+            """Apply an estimator / adapt / odometry_scale change once no drive is under way."""
+            if self._rebuild_at_rest and not self._driving():
+                self.nav = self.settings.build(car)
+                self._rebuild_at_rest = False
+
+        # -- inputs -------------------------------------------------------------------------
+        def _on_odom(self, data: bytes, info: Any) -> None:
             """Odometry as serialized bytes: decoded with `cdr`, the slow rclpy path only as fallback."""
+            used, warning = self.odom_lock.accept(_gid(info))
+            if warning:
+                self.get_logger().warning(warning)
+            if not used or self._stopping:
+                return
             try:
                 stamp, odom = decode_odometry(data)
             except CdrError:
@@ -272,7 +374,16 @@ def _make_node(
             if recorder is not None:
                 self._log_inputs()
 
-        def _on_goal(self, msg: Any) -> None:
+        def _on_goal(self, msg: Any, info: Any) -> None:
+            gid = _gid(info)
+            if gid is not None and self.goal_lock.source not in (None, gid):
+                # The first goal publisher may have left since (a `f110nav ros goal` that ended).
+                self.goal_lock.release_if_gone(self._publisher_gids(self.settings.goal_topic), busy=False)
+            used, warning = self.goal_lock.accept(gid)
+            if warning:
+                self.get_logger().warning(warning)
+            if not used or self._stopping:
+                return
             try:
                 validate_goal(msg.distance, msg.curvature, self.nav.limits)
             except ConfigError as error:
@@ -289,6 +400,33 @@ def _make_node(
             if recorder is not None:
                 self._unlogged.append(goal)
 
+        def _check_sources(self) -> None:
+            """Once a second: a source that left the graph is let go of when no goal is under way."""
+            present = self._publisher_gids(self.settings.odom_topic)
+            message = self.odom_lock.release_if_gone(present, busy=self._driving())
+            if message:
+                self.get_logger().warning(message)
+            self._rebuild_if_resting()
+
+        def _publisher_gids(self, topic: str) -> set[bytes]:
+            return {bytes(info.endpoint_gid[:16]) for info in self.get_publishers_info_by_topic(topic)}
+
+        def _publisher_name(self, topic: str, gid: bytes) -> str:
+            for info in self.get_publishers_info_by_topic(topic):
+                if bytes(info.endpoint_gid[:16]) == gid:
+                    return f"node {info.node_namespace.rstrip('/')}/{info.node_name}, gid {gid_text(gid)}"
+            return f"gid {gid_text(gid)}"
+
+        def _log_inputs(self) -> None:
+            """Record the odometry and goals the controller got since the last record, in order."""
+            for item in self._unlogged:
+                if isinstance(item, OdometryMsg):
+                    recorder.odometry(item)
+                else:
+                    recorder.goal(*item)
+            self._unlogged.clear()
+
+        # -- control ------------------------------------------------------------------------
         def _on_timer(self) -> None:
             """The control step (trigger=timer); with trigger=odometry the watchdog: once odometry
             has stopped for longer than odom_timeout, Navigation commands the safe stop."""
@@ -308,15 +446,20 @@ def _make_node(
             """One control step at node time `now` [s]; `answering`: the odometry stamp it answers
             (trigger=odometry). The command goes out first: status, warnings and the log after it.
             """
+            if self._stopping:
+                return
             cmd = self.nav.run(now=now, learn=False)
             if maneuver is not None:
                 cmd = DriveCommand(self._maneuver_speed(now), 0.0)
                 self.nav.override_sent(cmd.velocity)
             self.publish(cmd.velocity, cmd.curvature, Stamp.of_seconds(now) if answering is None else answering)
             status = self.nav.status
-            if status.phase.value == "stale" and now - self._warned_stale > 1.0:
-                self._warned_stale = now
-                self.get_logger().warning(f"commanding 0: {status.reason}")
+            stale = status.phase.value in ("stale", "no_odometry") and self._goal is not None
+            if stale and not self._stale_warned:
+                self.get_logger().warning(f"commanding 0: {status.reason}")  # once, until odometry is back
+            elif not stale and self._stale_warned:
+                self.get_logger().info("odometry is fresh again")
+            self._stale_warned = stale
             if recorder is not None:
                 self._log_inputs()  # what the controller got before this command, then the command
                 recorder.command(now, cmd)
@@ -350,10 +493,24 @@ def _make_node(
                 steering = curvature_to_steering(curvature, self.settings.wheelbase)
                 self.ackermann_pub.publish(encode_ackermann_drive(stamp, "base_link", velocity, steering))
 
-        def publish_zero(self) -> None:
+        def stop(self) -> None:
+            """The shutdown: no control step runs after this (timer cancelled, callbacks refused),
+            then a zero command is published and waited for until the car's reader has it."""
+            self._stopping = True
+            self.timer.cancel()
             self.publish(0.0, self.nav.status.curvature, Stamp.of_seconds(self._now()))
+            publisher = self.amrl_pub if self.settings.drive == "amrl" else self.ackermann_pub
+            publisher.wait_for_all_acked(Duration(seconds=0.5))  # reliable: delivered, or 0.5 s
 
     return NavNode()
+
+
+def _gid(info: Any) -> bytes | None:
+    """The publisher id of a received message (its first 16 bytes, as the graph lists it)."""
+    if not info:
+        return None
+    gid = info.get("publisher_gid")
+    return None if not gid else bytes(gid["data"])[:16]
 
 
 def _report_learned(model: LearnedModel | None, car: CarModel | None, path: str | None) -> None:

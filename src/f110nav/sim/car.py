@@ -99,6 +99,7 @@ class OdometryFaults:
     stall_duration: float = 0.0
     bad_stamp_time: float = math.inf
     bad_stamp_offset: float = 0.0
+    clock_offset: float = 0.0  # s: every stamp this far off the controller's clock (a car clock that disagrees)
 
     def __post_init__(self) -> None:
         ranges = {
@@ -114,6 +115,7 @@ class OdometryFaults:
             "jump_theta": (-math.pi, math.pi, "rad"),
             "stall_duration": (0.0, 1e4, "s"),
             "bad_stamp_offset": (-1e7, 1e7, "s"),
+            "clock_offset": (-1e6, 1e6, "s"),
         }
         validate_fields(self, "faults", ranges)
         for name in ("jump_time", "stall_time", "bad_stamp_time"):
@@ -394,6 +396,7 @@ class CarSimulator:
             speed = round(speed / faults.speed_quantum) * faults.speed_quantum
         delivery = now + self.car.latency.sensor
         stamp = delivery if errors.stamp == "publication" else now
+        stamp += faults.clock_offset
         if faults.stamp_jitter > 0.0:
             stamp += float(rng.uniform(-faults.stamp_jitter, faults.stamp_jitter))
         if not self._bad_stamped and now >= faults.bad_stamp_time:
