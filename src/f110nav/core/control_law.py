@@ -65,8 +65,8 @@ class StepPlan:
     def reachable(self, v0: float, hold: float | None = None) -> tuple[float, float]:
         """Lowest and highest speeds [m/s] allowed after `hold` [s] (default: one period) from v0.
 
-        The speed limit is a hard cap: a car found above it (pushed, or the limit lowered) is
-        commanded back to it at once rather than braked gently from above it.
+        The speed limit is a hard cap: a car found above it (pushed) is commanded back to it at
+        once; a limit lowered under a drive is ramped down to instead (`target_speed`'s previous).
         """
         cap = self.max_speed
         up, down = self.up, self.down
@@ -93,6 +93,7 @@ class StepPlan:
         snap: float = 0.0,
         hold: float | None = None,
         previous: float | None = None,
+        since: float | None = None,
     ) -> float:
         """Speed [m/s] at the end of this command's hold (`hold` [s], default one period) that
         reaches `remaining` [m] in minimum time from speed v0.
@@ -103,21 +104,34 @@ class StepPlan:
         is known only through odometry and a model) cannot turn into a step beyond them; if the
         two disagree by more than a period's change, the prediction wins. A previous target
         above the speed limit (the limit was lowered mid-drive) comes down to it at the
-        deceleration limit, never in a step.
+        deceleration limit, never in a step. `since` [s]: the time since that target went out,
+        when shorter than the hold (calls bunched by a busy executor): the change from it is
+        limited to what the limits allow in that time.
         """
+        span = self.period if hold is None else hold  # how long this target holds [s]
+        if since is not None and since < span:
+            span = max(since, 0.0)
+        if abs(span - self.period) <= 1e-12:
+            span = self.period
         if previous is not None and abs(previous) > self.max_speed:
-            ramp = max(abs(previous) - self.down * (1.0 if hold is None else hold / self.period), self.max_speed)
-            return replace(self, max_speed=ramp)._target_speed(remaining, v0, snap, hold, previous)
-        return self._target_speed(remaining, v0, snap, hold, previous)
+            ramp = max(abs(previous) - self.down * span / self.period, self.max_speed)
+            return replace(self, max_speed=ramp)._target_speed(remaining, v0, snap, hold, previous, span)
+        return self._target_speed(remaining, v0, snap, hold, previous, span)
 
     def _target_speed(
-        self, remaining: float, v0: float, snap: float, hold: float | None, previous: float | None
+        self,
+        remaining: float,
+        v0: float,
+        snap: float,
+        hold: float | None,
+        previous: float | None,
+        span: float,
     ) -> float:
         if hold is not None and abs(hold - self.period) <= 1e-12:
             hold = None
         lo, hi = self.reachable(v0, hold)
         if previous is not None:
-            lo_prev, hi_prev = self.reachable(previous, hold)
+            lo_prev, hi_prev = self.reachable(previous, None if span == self.period else span)
             if max(lo, lo_prev) <= min(hi, hi_prev):
                 lo, hi = max(lo, lo_prev), min(hi, hi_prev)
         if lo <= 0.0 <= hi and abs(self.stop_position(v0, 0.0, hold) - remaining) <= snap:

@@ -226,6 +226,8 @@ class Navigation:
         self._future_warned = False
         self._clock = -math.inf  # s, the newest `run` time
         self._calls: deque[float] = deque(maxlen=9)  # recent `run` times, for the hold time
+        self._last_call = -math.inf  # s, the newest `run` (never cleared)
+        self._since = math.inf  # s since the `run` before this one
         self._fresh_at = -math.inf  # s, controller time the newest accepted odometry arrived
         self._arrived = False  # accepted odometry since the last `run`
         self._gap_warned = False
@@ -462,6 +464,7 @@ class Navigation:
                 now - self._calls[-1],
                 self.command_timeout,
             )
+        self._since, self._last_call = now - self._last_call, max(self._last_call, now)
         if not self._calls or now > self._calls[-1]:
             self._calls.append(now)
         self._clock = max(self._clock, now)
@@ -518,7 +521,10 @@ class Navigation:
         if stopped and not sure and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
             return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
         previous = self._status.target_speed if self._status.phase in _DRIVING and not replanned else None
-        target = self._plan.target_speed(to_go, speed, snap=_SNAP * self.tolerance, hold=hold, previous=previous)
+        since = self._since if previous is not None and math.isfinite(self._since) else None
+        target = self._plan.target_speed(
+            to_go, speed, snap=_SNAP * self.tolerance, hold=hold, previous=previous, since=since
+        )
         # Speeding up, the command assumes the car may be faster than the model (it only gets
         # there later if not); slowing down it assumes the model, since less lead would overshoot.
         speeding_up = abs(target) > abs(speed) and target * speed >= 0.0

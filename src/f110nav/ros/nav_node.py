@@ -7,6 +7,7 @@ clock and the odometry header stamps, so `use_sim_time` works.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -345,10 +346,7 @@ def _make_node(
         # -- inputs -------------------------------------------------------------------------
         def _on_odom(self, data: bytes, info: Any) -> None:
             """Odometry as serialized bytes: decoded with `cdr`, the slow rclpy path only as fallback."""
-            used, warning = self.odom_lock.accept(_gid(info))
-            if warning:
-                self.get_logger().warning(warning)
-            if not used or self._stopping:
+            if not self.odom_lock.accept(_gid(info)) or self._stopping:
                 return
             try:
                 stamp, odom = decode_odometry(data)
@@ -379,10 +377,10 @@ def _make_node(
             if gid is not None and self.goal_lock.source not in (None, gid):
                 # The first goal publisher may have left since (a `f110nav ros goal` that ended).
                 self.goal_lock.release_if_gone(self._publisher_gids(self.settings.goal_topic), busy=False)
-            used, warning = self.goal_lock.accept(gid)
-            if warning:
-                self.get_logger().warning(warning)
-            if not used or self._stopping:
+            if not self.goal_lock.accept(gid):
+                self._name_ignored()
+                return
+            if self._stopping:
                 return
             try:
                 validate_goal(msg.distance, msg.curvature, self.nav.limits)
@@ -406,14 +404,27 @@ def _make_node(
             message = self.odom_lock.release_if_gone(present, busy=self._driving())
             if message:
                 self.get_logger().warning(message)
+            self._name_ignored()
             self._rebuild_if_resting()
+
+        def _name_ignored(self) -> None:
+            """Warn once about each publisher ignored, as soon as discovery has its node's name."""
+            for lock in (self.odom_lock, self.goal_lock):
+                for line in lock.warnings(known=functools.partial(self._named, lock.topic)):
+                    self.get_logger().warning(line)
+
+        def _named(self, topic: str, gid: bytes) -> bool:
+            return any(
+                bytes(info.endpoint_gid[:16]) == gid and not info.node_name.startswith("_NODE_NAME_UNKNOWN")
+                for info in self.get_publishers_info_by_topic(topic)
+            )
 
         def _publisher_gids(self, topic: str) -> set[bytes]:
             return {bytes(info.endpoint_gid[:16]) for info in self.get_publishers_info_by_topic(topic)}
 
         def _publisher_name(self, topic: str, gid: bytes) -> str:
             for info in self.get_publishers_info_by_topic(topic):
-                if bytes(info.endpoint_gid[:16]) == gid:
+                if bytes(info.endpoint_gid[:16]) == gid and not info.node_name.startswith("_NODE_NAME_UNKNOWN"):
                     return f"node {info.node_namespace.rstrip('/')}/{info.node_name}, gid {gid_text(gid)}"
             return f"gid {gid_text(gid)}"
 

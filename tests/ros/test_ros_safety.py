@@ -1,0 +1,262 @@
+"""The navigation node stays safe at the worst moments, over a real DDS graph (loopback only):
+a signal mid-drive, parameter changes mid-drive, stamps from a clock that disagrees, a second
+odometry publisher."""
+
+from __future__ import annotations
+
+import itertools
+import random
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("rclpy", reason="ROS 2 not installed: scripts/test.sh installs it (CI always has it)")
+pytest.importorskip("f110nav_msgs.msg", reason="interfaces not built: scripts/test.sh builds them")
+
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+
+from f110nav.ros.nav_node import AT_REST, STARTUP_ONLY, NavSettings
+from f110nav.sim import load_car
+from tests.ros.graph import Observer, start, stop
+
+RATE = 40.0
+
+
+def _sim(observer: Observer, *args: str) -> subprocess.Popen[str]:
+    sim = start("sim", *args)
+    assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
+    return sim
+
+
+def _value(value: object) -> ParameterValue:
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(value))
+
+
+class _Parameters:
+    """Sets the node's parameters through its service, as `ros2 param set` does."""
+
+    def __init__(self, observer: Observer) -> None:
+        self.observer = observer
+        self.client = observer.node.create_client(SetParameters, "/f110nav_nav/set_parameters")
+        assert self.client.wait_for_service(timeout_sec=15)
+
+    def set(self, **values: object) -> list[Any]:
+        request = SetParameters.Request(parameters=[Parameter(name=k, value=_value(v)) for k, v in values.items()])
+        future = self.client.call_async(request)
+        assert self.observer.spin_until(future.done, timeout=5)
+        return list(future.result().results)
+
+
+def _exited(observer: Observer, process: subprocess.Popen[str]) -> bool:
+    """Spin (taking every message) until `process` has exited, at most 10 s."""
+    return observer.spin_until(lambda: process.poll() is not None, timeout=10)
+
+
+def _x(observer: Observer) -> float:
+    """The car's true x [m] now."""
+    assert observer.pose is not None
+    return observer.pose[0]
+
+
+def _travel_since(observer: Observer, start_x: float) -> float:
+    return _x(observer) - start_x
+
+
+def test_a_signal_mid_drive_leaves_zero_as_the_last_command_30_of_30(observer: Observer) -> None:
+    """SIGINT or SIGTERM at 30 random moments of a 1 m/s drive (speeding up, cruising, braking):
+    the last command the car's DDS reader gets is exactly 0, and the car stops within 0.1 m of
+    where it was when the signal went out."""
+    rng = random.Random(12)
+    sim = _sim(observer)
+    nav: subprocess.Popen[str] | None = None
+    try:
+        for trial in range(30):
+            observer.status = None
+            nav = start("nav", "--rate", str(RATE))
+            direction = 1.0 if trial % 2 == 0 else -1.0  # back and forth: the car stays near the origin
+            assert observer.send_goal(direction * 2.0), stop(nav)
+            observer.spin_until(lambda: False, timeout=rng.uniform(0.05, 2.0))
+            assert observer.status is not None and not observer.status.done
+            observer.drive.clear()
+            at_signal = _x(observer)
+            nav.send_signal(signal.SIGINT if trial % 3 else signal.SIGTERM)
+            assert _exited(observer, nav)
+            observer.spin_until(lambda: False, timeout=0.4)  # the car's own stop, and late messages
+            out = stop(nav)
+            assert nav.returncode == 0, out
+            assert observer.drive and observer.drive[-1][1] == 0.0, (trial, observer.drive[-3:])
+            assert abs(_x(observer) - at_signal) <= 0.1, (trial, _x(observer) - at_signal)
+    finally:
+        if nav is not None:
+            stop(nav)
+        stop(sim)
+
+
+def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Observer) -> None:
+    """Every parameter set mid-drive to the value it has, then the live ones to new values: the
+    stop lands within 1 mm of where an unchanged drive lands (within 2 mm of the goal: the node's
+    own accuracy over DDS), no limit is exceeded, the start-up-only ones are refused by name,
+    and the at-rest ones wait for the stop."""
+    sim = _sim(observer)
+    nav = start("nav", "--rate", str(RATE))
+    try:
+        params = _Parameters(observer)
+        defaults = NavSettings.from_car(load_car("ut-automata"), control_rate=RATE)  # as the node runs
+        start_x = _x(observer)  # at rest
+        assert observer.send_goal(2.0)
+        names = list(vars(defaults))
+        for name in names:  # each to the value in force, spread over the drive
+            results = params.set(**{name: getattr(defaults, name)})
+            assert results[0].successful, (name, results[0].reason)
+            observer.spin_until(lambda: False, timeout=0.04)
+        assert observer.spin_until(lambda: observer.status.done, timeout=20)
+        observer.spin_until(lambda: False, timeout=0.3)
+        assert abs(2.0 - _travel_since(observer, start_x)) <= 2e-3
+        # New values mid-drive: a lower speed limit and gentler limits, a faster control rate,
+        # another tolerance and timeout, a quicker speed-loop model and a told latency.
+        observer.drive.clear()
+        start_x = _x(observer)
+        assert observer.send_goal(-2.0)
+        assert observer.spin_until(lambda: observer.status.phase == "cruise", timeout=10)
+        changes: dict[str, object] = {
+            "max_speed": 0.6, "max_accel": 3.0, "max_decel": 3.0, "control_rate": 50,
+            "tolerance": 0.0008, "odom_timeout": 0.3, "speed_loop_accel": 10.0, "actuation_latency": 0.002,
+            "wheelbase": 0.33, "max_curvature": 0.9,
+        }  # fmt: skip
+        lowered = time.time()
+        for name, value in changes.items():
+            results = params.set(**{name: value})
+            assert results[0].successful, (name, results[0].reason)
+        for name in STARTUP_ONLY:
+            results = params.set(**{name: "/elsewhere"})
+            assert not results[0].successful and name in results[0].reason and "start-up" in results[0].reason
+        for name in AT_REST:
+            value = getattr(defaults, name)
+            results = params.set(**{name: (not value) if isinstance(value, bool) else 1.0005})
+            assert results[0].successful, (name, results[0].reason)
+        assert observer.spin_until(lambda: observer.status.done, timeout=20)
+        observer.spin_until(lambda: False, timeout=0.3)
+        assert abs(-2.0 - _travel_since(observer, start_x)) <= 2e-3  # odometry_scale waited for the stop
+        speeds = [v for _, v, _ in observer.drive]
+        # Command to command no faster than the higher of the two limits (4 m/s^2), over the
+        # time between them (the node's clock, in the header): a late timer call may step more.
+        rates = [abs(b[1] - a[1]) / (b[0] - a[0]) for a, b in itertools.pairwise(observer.drive) if b[0] > a[0]]
+        assert max(abs(v) for v in speeds) <= 1.0 + 1e-6  # the first limit, then the lower one
+        assert max(rates) <= 4.0 * 1.05
+        assert abs(speeds[-1]) == 0.0
+        # Down to the new limit at the new deceleration (3 m/s^2), give or take two periods.
+        late = [v for t, v, _ in observer.drive if t > lowered + 0.4 / 3.0 + 2.0 / RATE]
+        assert all(abs(v) <= 0.6 + 1e-6 for v in late)  # float32 on the wire
+    finally:
+        stop(nav)
+        stop(sim)
+
+
+def test_a_wrong_type_for_any_parameter_is_refused_naming_it_and_its_range(observer: Observer) -> None:
+    sim = _sim(observer)
+    nav = start("nav", "--rate", str(RATE))
+    try:
+        params = _Parameters(observer)
+        for name, value in vars(NavSettings()).items():
+            wrong: object = "fast" if isinstance(value, float) else (3 if isinstance(value, (bool, str)) else None)
+            results = params.set(**{name: wrong})
+            assert not results[0].successful, name
+            reason = results[0].reason
+            assert reason.startswith(name + " must be "), reason
+            if isinstance(value, float):
+                assert " in [" in reason or " in (" in reason, reason  # the range
+            elif isinstance(value, bool):
+                assert "true or false" in reason, reason
+        assert params.set(max_speed=2)[0].successful  # an integer is a number
+        assert params.set(max_speed=-1.0)[0].reason == "max_speed must be a finite number in (0, inf) m/s, got -1.0"
+    finally:
+        stop(nav)
+        stop(sim)
+
+
+def _profile(tmp_path: Path, faults: str) -> str:
+    path = tmp_path / "car.toml"
+    path.write_text(f'name = "faulty"\n[faults]\n{faults}\n', encoding="utf-8")
+    return str(path)
+
+
+def _warnings(output: str, text: str) -> int:
+    return sum(1 for line in output.splitlines() if text in line)
+
+
+def test_one_future_stamp_is_refused_once_and_the_drive_goes_on(observer: Observer, tmp_path: Path) -> None:
+    sim = _sim(observer, "--car", _profile(tmp_path, "bad_stamp_time = 1.5\nbad_stamp_offset = 1000.0"))
+    nav = start("nav", "--rate", str(RATE))
+    try:
+        start_x = _x(observer)
+        assert observer.send_goal(3.0)
+        assert observer.spin_until(lambda: observer.status.done, timeout=20)
+        observer.spin_until(lambda: False, timeout=0.3)
+        assert abs(3.0 - _travel_since(observer, start_x)) <= 2e-3
+        assert max(v for _, v, _ in observer.drive) <= 1.0 + 1e-6
+    finally:
+        out = stop(nav)
+        stop(sim)
+    assert _warnings(out, "ahead of the controller's clock") <= 1, out
+
+
+@pytest.mark.parametrize("skew", [5.0, -5.0])
+def test_a_car_clock_5_s_off_never_moves_the_car(observer: Observer, tmp_path: Path, skew: float) -> None:
+    """Stamps 5 s ahead are refused (the node's clock says they cannot be), 5 s behind are
+    stale: either way every command is 0, with one warning line for the cause and one for the stop."""
+    sim = _sim(observer, "--car", _profile(tmp_path, f"clock_offset = {skew}"))
+    nav = start("nav", "--rate", str(RATE))
+    try:
+        x0 = _x(observer)
+        assert observer.send_goal(2.0)
+        observer.spin_until(lambda: False, timeout=2.0)
+        assert observer.drive and all(v == 0.0 for _, v, _ in observer.drive)
+        assert abs(_x(observer) - x0) <= 1e-6
+        assert observer.status.phase in ("stale", "no_odometry")
+    finally:
+        out = stop(nav)
+        stop(sim)
+    assert _warnings(out, "commanding 0") == 1, out
+    if skew > 0:
+        assert _warnings(out, "ahead of the controller's clock") == 1, out
+
+
+def test_a_second_odometry_publisher_is_ignored_by_name(observer: Observer) -> None:
+    """Another simulator starts publishing /odom mid-drive (its car elsewhere in its odometry
+    frame): the node keeps following the first, says so once naming the second, and stops on
+    the goal as the first car's true pose shows."""
+    sim = _sim(observer)
+    nav = start("nav", "--rate", str(RATE))
+    other = None
+    try:
+        start_x = _x(observer)
+        assert observer.send_goal(5.0)
+        remaps = ("-r", "__node:=other_sim", "-r", "/sim/true_pose:=/other/pose")
+        other = start("sim", "--seed", "7", "--ros-args", *remaps)
+        other_pose: list[object] = []
+        observer.node.create_subscription(PoseStamped, "/other/pose", other_pose.append, 10)
+        assert observer.spin_until(lambda: bool(other_pose), timeout=20)
+        assert not observer.status.done  # the second publisher is there mid-drive
+        assert observer.spin_until(lambda: observer.status.done, timeout=30)
+        observer.spin_until(lambda: False, timeout=0.3)
+        assert abs(5.0 - _travel_since(observer, start_x)) <= 2e-3
+        assert observer.status.rejected_odometry == 0
+    finally:
+        out = stop(nav)
+        if other is not None:
+            stop(other)
+        stop(sim)
+    lines = [line for line in out.splitlines() if "has another publisher" in line]
+    assert len(lines) == 1 and "other_sim" in lines[0], out
