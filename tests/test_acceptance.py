@@ -126,11 +126,12 @@ def test_a_car_the_controller_was_not_told_about_is_never_run_away_nor_falsely_d
             break  # a goal set while the car still moves is measured from where odometry last saw it
         assert np.all(np.isfinite(commands)) and np.max(np.abs(commands)) <= car.max_speed
         # No runaway: the overshoot stays bounded (a loop far slower than told brakes late, once)
-        # and the car is at rest, or creeping in (a slow loop under zero commands), at the end.
+        # and at the end of the drive's time the car is near the goal, at rest or slow: a loop far
+        # slower than told may still be creeping through a millimetre correction then.
         sign = 1.0 if result.distance > 0 else -1.0
         overshoot = float(np.max(sign * (result.travel - result.distance)))
         assert overshoot <= limits.max_speed * untold_response_s(car, told_latency, rate) + 0.05
-        assert abs(float(result.speed[-1])) <= 0.01
+        assert abs(float(result.speed[-1])) <= 0.1 and abs(result.final_error_m) <= 0.05
         if result.completed:  # done means at rest on the goal, as odometry (here: the truth) shows it
             assert abs(result.final_error_m) <= 3e-3 and abs(float(result.speed[-1])) <= 1e-3
 

@@ -8,6 +8,7 @@ import itertools
 import random
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from rcl_interfaces.srv import SetParameters
 
 from f110nav.ros.nav_node import AT_REST, STARTUP_ONLY, NavSettings
 from f110nav.sim import load_car
-from tests.ros.graph import Observer, start, stop
+from tests.ros.graph import ENV, Observer, start, stop
 
 RATE = 40.0
 
@@ -260,3 +261,23 @@ def test_a_second_odometry_publisher_is_ignored_by_name(observer: Observer) -> N
         stop(sim)
     lines = [line for line in out.splitlines() if "has another publisher" in line]
     assert len(lines) == 1 and "other_sim" in lines[0], out
+
+
+@pytest.mark.parametrize(
+    ("parameter", "message"),
+    [
+        ("max_speed:=-1.0", "parameter max_speed must be a finite number in (0, inf) m/s, got -1.0"),
+        ("control_rate:=nan", "parameter control_rate must be a finite number in (0, 1000] Hz, got nan"),
+        ("wheelbase:=-0.3", "parameter wheelbase must be a finite number in (0, 10] m, got -0.3"),
+        ("trigger:=sometimes", "parameter trigger must be timer or odometry, got 'sometimes'"),
+        ("estimator:=3", "parameter estimator must be true or false, got 3"),
+        ("max_sped:=2.0", "parameter max_sped must be one the node declares (did you mean max_speed?), got 2.0"),
+    ],
+)
+def test_a_bad_start_up_parameter_is_one_line_and_exit_2(parameter: str, message: str) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "f110nav.cli", "ros", "nav", "--ros-args", "-p", parameter],
+        env=ENV, capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert done.stderr.strip().splitlines() == [f"error: {message}"], done.stderr

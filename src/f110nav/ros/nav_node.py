@@ -7,6 +7,7 @@ clock and the odometry header stamps, so `use_sim_time` works.
 
 from __future__ import annotations
 
+import difflib
 import functools
 import math
 import os
@@ -271,6 +272,13 @@ def _make_node(
             # Typed by the node, not by rclpy: a wrong type is refused naming the parameter and
             # its range (rclpy's own refusal names neither), and 2 is as good as 2.0.
             anything = ParameterDescriptor(dynamic_typing=True)
+            known = set(vars(settings)) | {"use_sim_time", "start_type_description_service"}
+            unknown = sorted(set(getattr(self, "_parameter_overrides", {})) - known)
+            if unknown:  # a typo in -p name:=value would otherwise be ignored
+                suggestion = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+                hint = f" (did you mean {suggestion[0]}?)" if suggestion else ""
+                value = self._parameter_overrides[unknown[0]].value
+                raise ConfigError(unknown[0], f"one the node declares{hint}", value)
             for name, value in vars(settings).items():
                 self.declare_parameter(name, value, anything)
             values = {name: self.get_parameter(name).value for name in vars(settings)}
@@ -526,8 +534,8 @@ def _gid(info: Any) -> bytes | None:
 
 def _report_learned(model: LearnedModel | None, car: CarModel | None, path: str | None) -> None:
     """Print what was learned of the car; with `path`, write it there as a car profile."""
-    if model is None:
-        return
+    if model is None or not model.samples:
+        return  # nothing was learned: nothing to say
     print(model.describe(), flush=True)
     if path is not None and model.samples:
         from f110nav.sim.presets import car_to_toml, learned_car
