@@ -1,15 +1,20 @@
 """The `f110nav` command line: thin wrapper over the core, the simulator and the reports.
 
-Bad values end in one line naming the option and its allowed range, exit code 2, no traceback.
+Every command first checks all its options, files and the combinations its run would build
+(`f110nav.checks`); bad input ends in one line naming the option and what it must be, exit
+code 2, no traceback, and nothing written. Exit codes: 0 done, 2 bad input, 3 a sweep ran but
+some of its scenarios failed (their rows carry the error), 130 / 143 interrupted while recording.
 """
 
 from __future__ import annotations
 
+import difflib
 import json
 import logging
 import math
 import os
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -19,20 +24,58 @@ from typing import TYPE_CHECKING, Annotated, Any, NoReturn
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
+from typer.core import TyperCommand
 
-from f110nav.baselines.ruckig_online import load_ruckig
+from f110nav import checks
+from f110nav.checks import PLOT_SUFFIXES, Refused
 from f110nav.controllers import CONTROLLERS, make_controller
 from f110nav.core.limits import Latency, MotionLimits
-from f110nav.core.navigation import Controller, validate_goal
-from f110nav.errors import ConfigError, require_range
+from f110nav.core.navigation import validate_goal
+from f110nav.errors import ConfigError
 from f110nav.sim.car import CarModel
-from f110nav.sim.closed_loop import DriveResult, run_drive
+from f110nav.sim.closed_loop import DriveResult, check_command_timeout, run_drive
 from f110nav.sim.presets import load_car, navigation_for
 
 if TYPE_CHECKING:
     from f110nav.logs.identify import Identification, Problem
     from f110nav.logs.recorder import DriveRecorder
     from f110nav.logs.settings import DriveSettings
+
+#: click's exceptions, wherever this typer version keeps them (click itself or typer._click).
+_CLICK_ERROR: type[Exception] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+_USAGE_ERROR: type[Any] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+#: Everything after this goes to ROS (`ros nav`, `ros sim`).
+ROS_ARGS = "--ros-args"
+
+
+class _Command(TyperCommand):
+    """A command that refuses an unknown option with the nearest known one (`--max-sped`: did you
+    mean --max-speed?), even where unknown tokens are let through for negative numbers, and
+    hands `--ros-args` and everything after it to ROS, nothing else."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        ros = args.index(ROS_ARGS) if self.allow_extra_args and ROS_ARGS in args else len(args)
+        own, to_ros = args[:ros], args[ros:]
+        known = sorted({name for p in self.get_params(ctx) for name in (*p.opts, *p.secondary_opts)})
+        for token in own:
+            if token == "--":
+                break
+            name = token.split("=", 1)[0]
+            if name.startswith("--") and name not in known:
+                close = difflib.get_close_matches(name, [k for k in known if k.startswith("--")], n=1, cutoff=0.6)
+                hint = f": did you mean {close[0]}?" if close else f" (see `{ctx.command_path} --help`)"
+                raise _USAGE_ERROR(f"{ctx.command_path}: no such option {name}{hint}", ctx=ctx)
+        rest = super().parse_args(ctx, own)
+        if self.allow_extra_args:
+            if ctx.args:
+                raise _USAGE_ERROR(
+                    f"{ctx.command_path}: unexpected argument {ctx.args[0]!r} (ROS arguments go after {ROS_ARGS})",
+                    ctx=ctx,
+                )
+            ctx.args = to_ros
+        return rest
+
 
 app = typer.Typer(
     help="Time-optimal 1-D driving for F1/10 cars: simulate, benchmark, run on ROS 2.",
@@ -71,11 +114,17 @@ _OPTION_OF = {
     "faults.stall_duration": "--stall",
 }
 _FAULTS = "Odometry errors and faults (override the car profile)"
+_BOUNDS = "Work bounds"
+#: Limits as the CLI accepts them (the sweep's axes take the same ranges).
+MAX_LIMIT_ACCEL = 100.0  # m/s^2
+MAX_DISTANCE = 1e4  # m
+_MAX_SIM_TIME_HELP = "Refuse a run that would simulate longer than this [s]."
+_MAX_OUTPUT_HELP = "Refuse a run that would record more than this [GB]."
 
 
 def fail(message: str) -> NoReturn:
-    """One line on stderr, exit code 2."""
-    err_console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+    """One line on stderr, exit code 2 (the message is shown as written: no rich markup)."""
+    err_console.print(f"[red]error:[/red] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code=2)
 
 
@@ -86,19 +135,85 @@ def _config_error(error: ConfigError, *, assumed: bool = False, car_file: bool =
     fail(f"{option} must be {error.allowed}, got {error.value!r}")
 
 
+@contextmanager
+def _checked(*, car_file: bool = False) -> Iterator[None]:
+    """Turn a refusal or a ConfigError raised by the checks in this block into one line."""
+    try:
+        yield
+    except Refused as refusal:
+        fail(str(refusal))
+    except ConfigError as error:
+        _config_error(error, car_file=car_file)
+
+
+class _Progress:
+    """A progress bar on stderr that shows only once the work has taken `after` seconds.
+
+    `total` None: an activity indicator (for work that reports no progress). Off: nothing shown.
+    """
+
+    def __init__(self, description: str, total: float | None, *, enabled: bool = True, after: float = 2.0) -> None:
+        from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+        self._bar = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TaskProgressColumn(),
+            TimeElapsedColumn(),
+            console=err_console,
+            transient=False,
+        )
+        self._task = self._bar.add_task(escape(description), total=total)
+        self._lock = threading.Lock()
+        self._shown = False
+        self._timer = threading.Timer(after, self._show) if enabled else None
+
+    def _show(self) -> None:
+        with self._lock:
+            if not self._shown:
+                self._shown = True
+                self._bar.start()
+
+    def update(self, completed: float) -> None:
+        self._bar.update(self._task, completed=completed)
+
+    def advance(self, amount: float) -> None:
+        self._bar.advance(self._task, amount)
+
+    def __enter__(self) -> _Progress:
+        if self._timer is not None:
+            self._timer.daemon = True
+            self._timer.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        with self._lock:
+            if self._shown:
+                self._bar.stop()
+            self._shown = True  # a late timer shows nothing
+
+
 @app.callback()
 def _root() -> None:
     """f110nav: drive an F1/10 car a commanded distance in minimum time."""
 
 
-@app.command(context_settings={"ignore_unknown_options": True})
+@app.command(cls=_Command, context_settings={"ignore_unknown_options": True})
 def drive(
     distance: Annotated[float, typer.Argument(help="Signed distance to drive [m] (negative: backwards).")],
-    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s].")] = 1.0,
-    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2].")] = 4.0,
-    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2].")] = 4.0,
+    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s], at most the car's.")] = 1.0,
+    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2], at most 100.")] = 4.0,
+    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2], at most 100.")] = 4.0,
     curvature: Annotated[float, typer.Option(help="Arc curvature [1/m], + = left.")] = 0.0,
-    rate: Annotated[float, typer.Option(help="Control rate [Hz].")] = 20.0,
+    rate: Annotated[
+        float,
+        typer.Option(
+            help="Control rate [Hz]: above the rate at which the car's command timeout expires a command, "
+            "at most the car's tick rate (ut integration) and what f110nav's law keeps within --max-decel."
+        ),
+    ] = 20.0,
     sensor_latency: Annotated[
         float | None, typer.Option(help="The car's sensor latency [s] (default: the car profile's).")
     ] = None,
@@ -112,12 +227,13 @@ def drive(
         float | None, typer.Option(help="Actuation latency the controller assumes [s] (default: the car's).")
     ] = None,
     car: Annotated[
-        str, typer.Option(help="Car preset (ut-automata, real-car) or a profile .toml file.")
+        str, typer.Option(help="Car preset (ut-automata, ut-automata-exact, real-car) or a profile .toml file.")
     ] = "ut-automata",
     controller: Annotated[
         str,
         typer.Option(
-            help="Controller: f110nav, or a baseline: seed-1.1 / seed-1.2 (the course's), ruckig (needs the extra)."
+            help="Controller: f110nav, or a baseline: seed-1.1 / seed-1.2 (the course's), "
+            "ruckig (needs the [ruckig] extra)."
         ),
     ] = "f110nav",
     raw: Annotated[bool, typer.Option("--raw", help="f110nav on raw odometry (no state estimator).")] = False,
@@ -127,7 +243,7 @@ def drive(
     learned: Annotated[
         Path | None, typer.Option(help="Write what f110nav learned of the car as a car profile (.toml).")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed of the simulated car [0, 2^32 - 1].")] = 0,
     position_noise: Annotated[
         float | None, typer.Option(help="Odometry position noise std [m].", rich_help_panel=_FAULTS)
     ] = None,
@@ -138,10 +254,10 @@ def drive(
         float | None, typer.Option(help="Odometry scale error (0.025: 2.5 % long).", rich_help_panel=_FAULTS)
     ] = None,
     drop_rate: Annotated[
-        float | None, typer.Option(help="Fraction of odometry messages lost.", rich_help_panel=_FAULTS)
+        float | None, typer.Option(help="Fraction of odometry messages lost [0, 1).", rich_help_panel=_FAULTS)
     ] = None,
     burst_rate: Annotated[
-        float | None, typer.Option(help="Chance per message of a 0.2 s loss burst.", rich_help_panel=_FAULTS)
+        float | None, typer.Option(help="Chance per message of a 0.2 s loss burst [0, 1).", rich_help_panel=_FAULTS)
     ] = None,
     jitter: Annotated[
         float | None, typer.Option(help="Odometry stamps off by up to +-this [s].", rich_help_panel=_FAULTS)
@@ -161,20 +277,39 @@ def drive(
     stall: Annotated[
         str | None, typer.Option(help="Odometry stalls: 'T,DURATION' [s, s].", rich_help_panel=_FAULTS)
     ] = None,
-    plot: Annotated[Path, typer.Option(help="Where to write the plot (PNG, SVG or PDF).")] = Path("drive.png"),
-    no_plot: Annotated[bool, typer.Option("--no-plot", help="Do not write a plot.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
-    record: Annotated[
-        Path | None, typer.Option(help="Record the drive as a ROS 2 MCAP file (needs the `logs` extra).")
+    plot: Annotated[
+        Path | None, typer.Option(help="Where to write the plot (.png, .svg or .pdf; needs the [plot] extra).")
     ] = None,
+    no_plot: Annotated[
+        bool, typer.Option("--no-plot", help="Do not write a plot (default: drive.png if matplotlib is there).")
+    ] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object instead of the table (no progress bar).")
+    ] = False,
+    record: Annotated[
+        Path | None, typer.Option(help="Record the drive as a ROS 2 MCAP file (.mcap; needs the [logs] extra).")
+    ] = None,
+    max_sim_time: Annotated[
+        float, typer.Option(help=_MAX_SIM_TIME_HELP, rich_help_panel=_BOUNDS)
+    ] = checks.MAX_SIM_TIME_S,
+    max_output_gb: Annotated[
+        float, typer.Option(help=_MAX_OUTPUT_HELP, rich_help_panel=_BOUNDS)
+    ] = checks.MAX_OUTPUT_GB,
 ) -> None:
     """Drive DISTANCE metres on the embedded simulator and report error, time and limits."""
-    if controller not in CONTROLLERS:
-        fail(f"--controller: must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
-    try:
+    # -- every check, before anything runs or is written -------------------------------------
+    with _checked():
+        if controller not in CONTROLLERS:
+            raise Refused(f"--controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+        if raw and controller != "f110nav":
+            raise Refused(f"--raw applies to --controller f110nav only (got --controller {controller})")
+        if learned is not None and not (controller in checks.F110NAV_CONTROLLERS and adapt):
+            raise Refused("--learned needs a controller that learns: f110nav with --adapt")
+        checks.controller_extra("--controller", controller)
+        checks.seed("--seed", seed)
+        _bounds(max_sim_time, max_output_gb)
+    with _checked(car_file=True):
         profile = load_car(car)
-    except ConfigError as error:
-        _config_error(error, car_file=True)
     try:
         profile = _with_faults(
             profile,
@@ -204,16 +339,42 @@ def drive(
         )
     except ConfigError as error:
         _config_error(error, assumed=True)
+    with _checked():
+        _moving_car(car_model, {"drop_rate": drop_rate, "burst_rate": burst_rate})
+        checks.number("DISTANCE", distance, low=-MAX_DISTANCE, high=MAX_DISTANCE, unit="m")
+        checks.check_speed("--max-speed", max_speed, car_model)
+        checks.number("--max-accel", max_accel, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True, unit="m/s^2")
+        checks.number("--max-decel", max_decel, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True, unit="m/s^2")
+        checks.check_rate("--rate", rate, car_model, max_decel, "f110nav-raw" if raw else controller)
+        plot_path, plot_note = _plot_output("--plot", plot, default=None if no_plot else Path("drive.png"))
+        if no_plot and plot is not None:
+            raise Refused("--plot and --no-plot contradict each other: give one")
+        if record is not None:
+            checks.output_file("--record", record, (".mcap",))
+            checks.need_extra("logs", "--record")
+        if learned is not None:
+            checks.output_file("--learned", learned, (".toml",))
+        checks.distinct_outputs({"--plot": plot_path, "--record": record, "--learned": learned})
+        work = checks.drive_work(distance, limits, car_model, rate)
+        checks.check_work(
+            f"drive {distance:g}", work, max_sim_time=max_sim_time, max_output_gb=max_output_gb,
+            recording=record is not None,
+        )  # fmt: skip
     try:
-        drive_controller = _controller(controller, limits, assumed, rate, car_model, raw=raw, adapt=adapt)
+        drive_controller = make_controller(
+            "f110nav-raw" if raw else controller, car=car_model, limits=limits, control_rate=rate,
+            latency=assumed, adapt=adapt,
+        )  # fmt: skip
     except ConfigError as error:
         _config_error(error)
+    # -- the run ---------------------------------------------------------------------------------
     recorder = _recorder(record, lambda settings: settings(
-        source="drive", controller="f110nav-raw" if raw and controller == "f110nav" else controller,
+        source="drive", controller="f110nav-raw" if raw else controller,
         car=car_model, control_rate=rate, limits=limits, latency=assumed, goal=(distance, curvature), seed=seed,
         adapt=adapt,
     ))  # fmt: skip
-    with _recording(recorder):
+    expected = work.optimal_time_s + car_model.latency.total + 0.5
+    with _recording(recorder), _Progress(f"drive {distance:g} m (simulated s)", expected, enabled=not as_json) as bar:
         if recorder is not None:
             from f110nav.logs.recorder import GoalRecorder
 
@@ -228,77 +389,136 @@ def drive(
                 control_rate=rate,
                 seed=seed,
                 observer=recorder,
+                on_tick=lambda now, _: bar.update(min(now, expected)),
             )
-        except ConfigError as error:
+        except ConfigError as error:  # the checks above leave nothing for run_drive to refuse
             _config_error(error)
-    plot_note = ""
-    if not no_plot:
-        plot_note = _write_plot(result, limits, plot)
+    if plot_path is not None:
+        plot_note = _write_plot(result, limits, plot_path)
     learned_note = ""
     if learned is not None:
         learned_note = _write_learned(result, car_model, learned)
     if as_json:
         summary = {"controller": controller, "car": car_model.name, **result.summary()}
-        if not no_plot and not plot_note.startswith("plot skipped"):
-            summary["plot"] = str(plot)
+        if plot_note.startswith("plot written"):
+            summary["plot"] = str(plot_path)
         print(json.dumps(summary))
         return
     from f110nav.report import summary_table
 
-    console.print(summary_table(result, limits, title=f"{controller} on {car_model.name}: drive {distance:g} m"))
+    console.print(
+        summary_table(result, limits, title=escape(f"{controller} on {car_model.name}: drive {distance:g} m"))
+    )
     for note in (plot_note, learned_note):
         if note:
             console.print(note, markup=False, highlight=False)
 
 
-@app.command()
+def _bounds(max_sim_time: float, max_output_gb: float) -> None:
+    checks.number("--max-sim-time", max_sim_time, low=0.0, high=1e9, low_open=True, unit="s")
+    checks.number("--max-output-gb", max_output_gb, low=0.0, high=1e6, low_open=True, unit="GB")
+
+
+def _moving_car(car: CarModel, given: dict[str, float | None]) -> None:
+    """Refuse odometry that never arrives (every message dropped, or one endless loss burst)."""
+    for name, value in given.items():
+        if getattr(car.faults, name) >= 1.0:
+            option = f"--{name.replace('_', '-')}" if value is not None else f"--car faults.{name}"
+            raise Refused(
+                f"{option} must be in [0, 1) (at 1 no odometry ever arrives), got {getattr(car.faults, name)!r}"
+            )
+
+
+def _plot_output(option: str, given: Path | None, *, default: Path | None = None) -> tuple[Path | None, str]:
+    """The plot to write and, if a default plot is skipped, why: `given` is checked (and needs
+    matplotlib); `default` is written where it can be, else skipped with a note, never refused."""
+    if given is not None:
+        checks.output_file(option, given, PLOT_SUFFIXES)
+        checks.need_extra("plot", option)
+        return given, ""
+    if default is None:
+        return None, ""
+    try:
+        checks.need_extra("plot", option)
+        checks.output_file(option, default, PLOT_SUFFIXES)
+    except Refused as why:
+        return None, f"plot skipped: {why}"
+    return default, ""
+
+
+@app.command(cls=_Command)
 def excite(
-    out: Annotated[Path, typer.Option(help="Where to write the manoeuvre (CSV: t, cmd_velocity).")] = Path(
+    out: Annotated[Path, typer.Option(help="Where to write the manoeuvre (.csv: t, cmd_velocity).")] = Path(
         "maneuver.csv"
     ),
-    rate: Annotated[float, typer.Option(help="Command rate [Hz].")] = 20.0,
+    rate: Annotated[float, typer.Option(help="Command rate [Hz], above 1 / the car's command timeout.")] = 20.0,
     simulate: Annotated[
-        Path | None, typer.Option(help="Also drive it on the embedded car and record this MCAP log.")
+        Path | None,
+        typer.Option(help="Also drive it on the embedded car and record this MCAP log (.mcap; the [logs] extra)."),
     ] = None,
     car: Annotated[str, typer.Option(help="Car to simulate (preset or .toml).")] = "real-car",
-    seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed of the simulated car [0, 2^32 - 1].")] = 0,
 ) -> None:
     """Write the standard identification manoeuvre (speed steps up and down, held to settle)."""
     from f110nav.logs.identify import excitation
 
-    try:
-        require_range("--rate", rate, low=1.0, high=1000.0, unit="Hz")
-    except ConfigError as error:
-        fail(str(error))
+    with _checked(car_file=True):
+        profile = load_car(car)
+    with _checked():
+        checks.number("--rate", rate, low=1.0, high=1000.0, unit="Hz")
+        _command_rate("--rate", rate, profile)
+        checks.seed("--seed", seed)
+        checks.output_file("--out", out, (".csv",))
+        if simulate is not None:
+            checks.output_file("--simulate", simulate, (".mcap",))
+            checks.need_extra("logs", "--simulate")
     times, speeds = excitation(rate)
-    out.write_text("t,cmd_velocity\n" + "".join(f"{t:.4f},{v:.4f}\n" for t, v in zip(times, speeds, strict=True)))
-    console.print(f"manoeuvre: {times.size} commands over {times[-1]:.1f} s written to {out}")
+    text = "t,cmd_velocity\n" + "".join(f"{t:.4f},{v:.4f}\n" for t, v in zip(times, speeds, strict=True))
+    try:
+        out.write_text(text)
+    except OSError as error:
+        fail(f"--out {str(out)!r} cannot be written: {error.strerror}")
+    console.print(
+        f"manoeuvre: {times.size} commands over {times[-1]:.1f} s written to {out}", markup=False, highlight=False
+    )
     if simulate is None:
         return
     from f110nav.logs.excite import run_excitation
 
-    try:
-        profile = load_car(car)
-    except ConfigError as error:
-        _config_error(error, car_file=True)
     recorder = _recorder(
         simulate,
         lambda settings: settings(source="excite", controller="manoeuvre", car=profile, control_rate=rate, seed=seed),
         option="--simulate",
     )
-    with _recording(recorder):
+    with _recording(recorder), _Progress("simulating the manoeuvre", None):
         run_excitation(profile, seed=seed, rate=rate, observer=recorder)
-    console.print(f"simulated on {profile.name}: log recorded to {simulate}")
+    console.print(f"simulated on {profile.name}: log recorded to {simulate}", markup=False, highlight=False)
 
 
-@app.command()
+def _command_rate(option: str, rate: float, car: CarModel) -> None:
+    """A command rate at which the car does not drop each command before the next one."""
+    try:
+        check_command_timeout(rate, car)
+    except ConfigError as error:
+        raise Refused(f"{option} must be {error.allowed}, got {rate:g}") from None
+
+
+@app.command(cls=_Command)
 def identify(
-    log: Annotated[Path, typer.Argument(help="The excitation log: .mcap, a rosbag2 folder, a ROS 1 .bag or .csv.")],
+    log: Annotated[
+        Path, typer.Argument(help="The excitation log: .mcap, a rosbag2 folder, a ROS 1 .bag ([logs] extra) or .csv.")
+    ],
     out: Annotated[Path, typer.Option(help="Where to write the identified car profile (.toml).")] = Path("car.toml"),
     true_distance: Annotated[
-        float | None, typer.Option(help="The distance the car really drove [m] (measured): gives the odometry scale.")
+        float | None,
+        typer.Option(
+            help="The distance the car really drove [m] (measured): gives the odometry scale, within "
+            "50 % of what the odometry says."
+        ),
     ] = None,
-    plot: Annotated[Path | None, typer.Option(help="Plot of measured vs model speed (PNG/SVG/PDF).")] = None,
+    plot: Annotated[
+        Path | None, typer.Option(help="Plot of measured vs model speed (.png, .svg or .pdf; the [plot] extra).")
+    ] = None,
     force: Annotated[
         bool,
         typer.Option(
@@ -307,7 +527,9 @@ def identify(
             "messages are then left out): the problems become warnings.",
         ),
     ] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object instead of the table (no progress bar).")
+    ] = False,
 ) -> None:
     """Identify dead time, speed loop, odometry rate, noise and scale from one excitation log.
 
@@ -315,7 +537,15 @@ def identify(
     values, implausible units, a residual far above the odometry noise, parameters at their
     bounds, parameters the manoeuvre did not excite.
     """
-    from f110nav.logs.identify import IdentificationError, Problem, check_units, model_speed
+    with _checked():
+        checks.log_input("LOG", log)
+        checks.output_file("--out", out, (".toml",))
+        plot_path, _ = _plot_output("--plot", plot)
+        checks.distinct_outputs({"LOG": log, "--out": out, "--plot": plot_path})
+        if true_distance is not None:
+            checks.number("--true-distance", true_distance, low=0.1, high=1e4, low_open=True, unit="m")
+
+    from f110nav.logs.identify import IdentificationError, Problem, check_units, model_speed, odometry_travel
     from f110nav.logs.identify import identify as fit
     from f110nav.logs.io import LogError, read_drive_log
     from f110nav.logs.settings import car_profile_toml
@@ -351,8 +581,11 @@ def identify(
     speed_log = drive_log.speed_log()
     if units := check_units(speed_log):
         refuse(units)
+    if true_distance is not None and (why := _odometry_scale(true_distance, odometry_travel(speed_log))):
+        stop(why)
     try:
-        result = fit(speed_log, true_distance=true_distance)
+        with _Progress(f"identifying {log.name}", None, enabled=not as_json):
+            result = fit(speed_log, true_distance=true_distance)
     except IdentificationError as error:
         stop(str(error))
     except ConfigError as error:
@@ -360,7 +593,10 @@ def identify(
     report.update(_identification_json(result))
     if gates := [p for p in result.problems if p.gate != "units"]:  # units: refused above
         refuse(gates)
-    car_model = result.car(name=f"identified from {log.name}")
+    try:
+        car_model = result.car(name=f"identified from {log.name}")
+    except ConfigError as error:
+        stop(f"the identified profile is out of range: {error}")
     try:
         out.write_text(car_profile_toml(car_model, description=f"identified by f110nav from {log.name}"))
     except OSError as error:
@@ -370,8 +606,8 @@ def identify(
         print(json.dumps(report))
     else:
         console.print(_identification_table(result, log, true_distance is not None))
-        console.print(f"car profile written to {out}")
-    if plot is not None:
+        console.print(f"car profile written to {out}", markup=False, highlight=False)
+    if plot_path is not None:
         import matplotlib
 
         matplotlib.use("Agg")
@@ -387,10 +623,21 @@ def identify(
         ax.set_xlabel("time [s]")
         ax.set_ylabel("speed [m/s]")
         ax.legend()
-        fig.savefig(plot, dpi=110)
+        fig.savefig(plot_path, dpi=110)
         plt.close(fig)
         if not as_json:
-            console.print(f"fit plot written to {plot}")
+            console.print(f"fit plot written to {plot_path}", markup=False, highlight=False)
+
+
+def _odometry_scale(true_distance: float, odometry: float) -> str:
+    """Why --true-distance cannot be (a profile's odometry scale error is within +-50 %), or ''."""
+    low, high = odometry / 1.5, odometry / 0.5
+    if low <= true_distance <= high:
+        return ""
+    return (
+        f"--true-distance must be in [{low:.4g}, {high:.4g}] m for this log (its odometry drove {odometry:.4g} m; "
+        f"a car profile's odometry scale error is within +-50 %), got {true_distance:g}"
+    )
 
 
 def _identification_json(result: Identification) -> dict[str, Any]:
@@ -447,9 +694,11 @@ def _identification_table(result: Identification, log: Path, measured_scale: boo
     return table
 
 
-@app.command()
+@app.command(cls=_Command)
 def replay(
-    log: Annotated[Path, typer.Argument(help="A drive log: .mcap, a rosbag2 folder, a ROS 1 .bag or .csv.")],
+    log: Annotated[
+        Path, typer.Argument(help="A drive log: .mcap, a rosbag2 folder, a ROS 1 .bag ([logs] extra) or .csv.")
+    ],
     goal: Annotated[
         float | None,
         typer.Option(help="The goal [m] (default: the log's, else the distance its odometry moved)."),
@@ -474,8 +723,13 @@ def replay(
         float | None,
         typer.Option(help="Control rate [Hz] (default: the recording's, else from the command intervals)."),
     ] = None,
-    plot: Annotated[Path | None, typer.Option(help="Plot of would-have-commanded vs sent.")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Plot of would-have-commanded vs sent (.png, .svg or .pdf; the [plot] extra)."),
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object instead of the table (no progress bar).")
+    ] = False,
 ) -> None:
     """Re-run f110nav on a log: goals, odometry and commands in the log's order; would-command vs sent.
 
@@ -483,6 +737,16 @@ def replay(
     profile, limits, rate, assumed latency; each overridable), so the commands come out
     bit-identical. Duplicated or out-of-order odometry is left for the controller to reject.
     """
+    with _checked():
+        checks.log_input("LOG", log)
+        plot_path, _ = _plot_output("--plot", plot)
+        checks.distinct_outputs({"LOG": log, "--plot": plot_path})
+        for option, value in (("--max-speed", max_speed), ("--max-accel", max_accel), ("--max-decel", max_decel)):
+            if value is not None:
+                checks.number(option, value, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True)
+    with _checked(car_file=True):
+        given_car = None if car is None else load_car(car)
+
     from f110nav.logs.io import LogError, read_drive_log
     from f110nav.logs.replay import logged_travel
     from f110nav.logs.replay import replay as run_replay
@@ -496,7 +760,7 @@ def replay(
         _warn(note)
     try:
         settings = DriveSettings.from_metadata(drive_log.metadata, where=str(log))
-        profile = settings.car if car is None and settings is not None else load_car(car or "ut-automata")
+        profile = given_car or (settings.car if settings is not None else load_car("ut-automata"))
     except ConfigError as error:
         _config_error(error, car_file=True)
     logged = settings.limits if settings is not None else None
@@ -526,7 +790,7 @@ def replay(
         raw = settings is not None and settings.controller == "f110nav-raw"
         adapt = settings.adapt if settings is not None else True
         nav = navigation_for(profile, limits, control_rate, latency=latency, raw=raw, adapt=adapt)
-        with _rejections_counted_not_logged():
+        with _rejections_counted_not_logged(), _Progress(f"replaying {log.name}", None, enabled=not as_json):
             result = run_replay(drive_log, nav, goal=override)
     except ConfigError as error:
         _config_error(error)
@@ -552,22 +816,28 @@ def replay(
     else:
         from rich.table import Table
 
-        table = Table(title=f"replay of {log}")
+        table = Table(title=escape(f"replay of {log}"))
         table.add_column("quantity")
         table.add_column("value", justify="right")
-        table.add_row("controller settings from", str(summary["settings"]))
-        table.add_row("goal", f"{result.goal:.4f} m at {summary['curvature_per_m']:g} 1/m (from {goal_source})")
-        table.add_row("commands compared", str(result.time.size))
-        table.add_row("identical (bit for bit)", f"{result.identical} of {result.time.size}")
-        table.add_row("rms (would - sent)", f"{result.rms_difference:.4f} m/s")
-        table.add_row("max |would - sent|", f"{result.max_difference:.4f} m/s")
+        rows = [
+            ("controller settings from", str(summary["settings"])),
+            ("goal", f"{result.goal:.4f} m at {summary['curvature_per_m']:g} 1/m (from {goal_source})"),
+            ("commands compared", str(result.time.size)),
+            ("identical (bit for bit)", f"{result.identical} of {result.time.size}"),
+            ("rms (would - sent)", f"{result.rms_difference:.4f} m/s"),
+            ("max |would - sent|", f"{result.max_difference:.4f} m/s"),
+        ]
         sent_peak = np.max(np.abs(result.sent)) if result.sent.size else 0.0
         would_peak = np.max(np.abs(result.would)) if result.would.size else 0.0
-        table.add_row("peak sent / would", f"{sent_peak:.3f} / {would_peak:.3f} m/s")
-        table.add_row("odometry rejected by the controller", str(result.rejected_odometry))
-        table.add_row("last phase", result.phases[-1] if result.phases else "-")
+        rows += [
+            ("peak sent / would", f"{sent_peak:.3f} / {would_peak:.3f} m/s"),
+            ("odometry rejected by the controller", str(result.rejected_odometry)),
+            ("last phase", result.phases[-1] if result.phases else "-"),
+        ]
+        for label, cell in rows:
+            table.add_row(escape(label), escape(cell))
         console.print(table)
-    if plot is not None:
+    if plot_path is not None:
         import matplotlib
 
         matplotlib.use("Agg")
@@ -579,10 +849,10 @@ def replay(
         ax.set_xlabel("time [s]")
         ax.set_ylabel("velocity command [m/s]")
         ax.legend()
-        fig.savefig(plot, dpi=110)
+        fig.savefig(plot_path, dpi=110)
         plt.close(fig)
         if not as_json:
-            console.print(f"plot written to {plot}")
+            console.print(f"plot written to {plot_path}", markup=False, highlight=False)
 
 
 @contextmanager
@@ -611,18 +881,20 @@ logs_app = typer.Typer(help="Log tools: recover a recording that was never close
 app.add_typer(logs_app, name="logs")
 
 
-@logs_app.command("recover")
+@logs_app.command("recover", cls=_Command)
 def logs_recover(
     broken: Annotated[Path, typer.Argument(help="An MCAP file that was never closed (a killed recording).")],
-    fixed: Annotated[Path, typer.Argument(help="Where to write the recovered, closed MCAP file.")],
+    fixed: Annotated[Path, typer.Argument(help="Where to write the recovered, closed MCAP file (.mcap).")],
 ) -> None:
     """Copy every whole message of BROKEN into FIXED, a closed MCAP file every reader opens."""
+    with _checked():
+        checks.input_file("BROKEN", broken, (".mcap",))
+        checks.output_file("FIXED", fixed, (".mcap",))
+        if fixed.exists() and fixed.resolve() == broken.resolve():
+            raise Refused("FIXED must be another file than BROKEN")
+        checks.need_extra("logs", "logs recover")
     from f110nav.logs.recover import RecoveryError, recover
 
-    if not broken.is_file():
-        fail(f"BROKEN {str(broken)!r} is not a file")
-    if fixed.exists() and fixed.resolve() == broken.resolve():
-        fail("FIXED must be another file than BROKEN")
     try:
         found = recover(broken, fixed)
     except RecoveryError as error:
@@ -634,105 +906,135 @@ def logs_recover(
         f"{found.describe(broken)}\n{fixed}: {found.message_count} messages ({per_topic or 'none'})",
         soft_wrap=True,
         highlight=False,
+        markup=False,
     )
 
 
-_SWEEP_CAPTION = "viol.: drives with a limit violation; over.: passed the goal by > 1 mm; done: controller finished"
+_SWEEP_CAPTION = (
+    "viol.: drives with a limit violation; over.: passed the goal by > 1 mm; done: controller finished; "
+    "failed: scenarios that did not run (their CSV rows carry the error)"
+)
+#: Exit code of a sweep that ran but in which some scenarios failed.
+SWEEP_FAILED_EXIT = 3
 
 
-@app.command()
+@app.command(cls=_Command)
 def sweep(
     spec: Annotated[Path, typer.Argument(help="Sweep spec (.toml): [sweep], [axes], [plot] tables.")],
-    out: Annotated[Path, typer.Option(help="CSV with one row per drive.")] = Path("results.csv"),
-    plot: Annotated[Path | None, typer.Option(help="Heatmap of error and T - T* (PNG, SVG or PDF).")] = None,
-    executor: Annotated[str, typer.Option(help="local (this machine's cores) or dask.")] = "local",
+    out: Annotated[Path, typer.Option(help="CSV with one row per drive (.csv).")] = Path("results.csv"),
+    plot: Annotated[
+        Path | None, typer.Option(help="Heatmap of error and T - T* (.png, .svg or .pdf; the [plot] extra).")
+    ] = None,
+    executor: Annotated[str, typer.Option(help="local (this machine's cores) or dask (the [dask] extra).")] = "local",
     scheduler: Annotated[
         str | None, typer.Option(help="Dask scheduler address (default: a LocalCluster on 127.0.0.1).")
     ] = None,
-    workers: Annotated[int, typer.Option(help="Worker processes (local pool or LocalCluster).")] = 2,
+    workers: Annotated[int, typer.Option(help="Worker processes (local pool or LocalCluster), [1, 256].")] = 2,
+    max_sim_time: Annotated[
+        float, typer.Option(help="Refuse a spec with a drive that would simulate longer than this [s].")
+    ] = checks.MAX_SIM_TIME_S,
 ) -> None:
-    """Run every scenario of SPEC; write the CSV, print a summary table, optionally a heatmap."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    """Run every scenario of SPEC; write the CSV, print a summary table, optionally a heatmap.
 
+    A scenario that fails becomes a CSV row with its error; the others run. Exit code 0: every
+    scenario ran; 3: some failed (counted in the table's "failed" column); 2: bad input.
+    """
     from f110nav.sweep import EXECUTORS, load_spec, plan_chunks, run_dask, run_local
-    from f110nav.sweep.output import SUMMARY_COLUMNS, summary, write_csv, write_heatmap
+    from f110nav.sweep.output import SUMMARY_COLUMNS, failed, summary, write_csv, write_heatmap
 
-    if executor not in EXECUTORS:
-        fail(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    if scheduler is not None and executor != "dask":
-        fail("--scheduler needs --executor dask")
-    if not 1 <= workers <= 256:
-        fail(f"--workers must be a whole number in [1, 256], got {workers}")
+    with _checked():
+        checks.input_file("SPEC", spec, (".toml",))
+        if executor not in EXECUTORS:
+            raise Refused(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+        if scheduler is not None and executor != "dask":
+            raise Refused("--scheduler needs --executor dask")
+        if not 1 <= workers <= 256:
+            raise Refused(f"--workers must be a whole number in [1, 256], got {workers}")
+        checks.number("--max-sim-time", max_sim_time, low=0.0, high=1e9, low_open=True, unit="s")
+        checks.output_file("--out", out, (".csv",))
+        plot_path, _ = _plot_output("--plot", plot)
+        checks.distinct_outputs({"SPEC": spec, "--out": out, "--plot": plot_path})
+        if executor == "dask":
+            checks.need_extra("dask", "--executor dask")
+            if scheduler is not None:
+                checks.scheduler_reachable(scheduler)
     try:
-        parsed = load_spec(spec)
+        parsed = load_spec(spec, max_sim_time=max_sim_time)
         tasks = plan_chunks(parsed.scenarios, parsed.engine, parsed.chunk)
     except ConfigError as error:
         fail(f"{spec}: {error.field} must be {error.allowed}, got {error.value!r}")
-    if plot is not None and parsed.plot_axes is None:
+    except Refused as refusal:
+        fail(f"{spec}: {refusal}")
+    if plot_path is not None and parsed.plot_axes is None:
         fail(f"--plot needs two axes: set [plot] x and y in {spec} (or vary two axes)")
-    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
-        fail(f"--plot must end in .png, .svg or .pdf, got {str(plot)!r}")
-    if plot is not None:
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            fail("--plot needs matplotlib: pip install 'f110nav[plot]'")
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=err_console, transient=False) as bar:
-        job = bar.add_task(f"sweep ({executor})", total=len(parsed.scenarios))
-
-        def advance(n: int) -> None:
-            bar.advance(job, n)
-
+    with _Progress(f"sweep ({executor}, scenarios)", len(parsed.scenarios)) as bar:
         try:
             if executor == "dask":
-                rows = run_dask(tasks, scheduler=scheduler, workers=workers, progress=advance)
+                rows = run_dask(tasks, scheduler=scheduler, workers=workers, progress=bar.advance)
             else:
-                rows = run_local(tasks, workers=workers, progress=advance)
-        except ConfigError as error:
-            fail(f"{error.field} must be {error.allowed}")
-    write_csv(rows, out)
+                rows = run_local(tasks, workers=workers, progress=bar.advance)
+        except (ConfigError, OSError) as error:
+            fail(f"--executor {executor}: {error}")
+    try:
+        write_csv(rows, out)
+    except OSError as error:
+        fail(f"--out {str(out)!r} cannot be written: {error.strerror}")
     from rich.table import Table
 
-    table = Table(title=f"{spec.name}: {len(rows)} drives -> {out}", caption=_SWEEP_CAPTION)
+    table = Table(title=escape(f"{spec.name}: {len(rows)} drives -> {out}"), caption=_SWEEP_CAPTION)
     for name in SUMMARY_COLUMNS:
         table.add_column(name, justify="left" if name == "controller" else "right", no_wrap=name == "controller")
     for line in summary(rows):
-        table.add_row(*line)
+        table.add_row(*map(escape, line))
     console.print(table)
-    if plot is not None and parsed.plot_axes is not None:
-        write_heatmap(rows, *parsed.plot_axes, plot)
-        console.print(f"heatmap: {plot}")
+    if plot_path is not None and parsed.plot_axes is not None:
+        write_heatmap(rows, *parsed.plot_axes, plot_path)
+        console.print(f"heatmap: {plot_path}", markup=False, highlight=False)
+    if lost := failed(rows):
+        _warn(
+            f"{len(lost)} of {len(rows)} scenarios failed (first: scenario {lost[0]['index']}, {lost[0]['error']}); "
+            f"their rows in {out} carry the error (exit code {SWEEP_FAILED_EXIT})"
+        )
+        raise typer.Exit(code=SWEEP_FAILED_EXIT)
 
 
 ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)
 app.add_typer(ros_app, name="ros")
 
 
-@ros_app.command("build-interfaces")
+@ros_app.command("build-interfaces", cls=_Command)
 def ros_build_interfaces() -> None:
     """Build amrl_msgs, ackermann_msgs, tf2_msgs and f110nav_msgs into this environment if missing."""
+    with _checked():
+        checks.need_extra("ros", "ros build-interfaces")
     from f110nav.ros.interfaces import InterfaceBuildError, ensure_interfaces
 
     try:
-        ensure_interfaces(log=console.print)
+        ensure_interfaces(log=lambda line: console.print(line, markup=False, highlight=False))
     except InterfaceBuildError as error:
         fail(str(error))
 
 
-@ros_app.command("nav", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+_ROS_ONLY = {"ignore_unknown_options": True, "allow_extra_args": True}
+
+
+@ros_app.command("nav", cls=_Command, context_settings=_ROS_ONLY)
 def ros_nav(
     ctx: typer.Context,
     goal: Annotated[float | None, typer.Option(help="Drive this far [m] as soon as odometry arrives.")] = None,
     curvature: Annotated[float, typer.Option(help="Curvature of the --goal arc [1/m].")] = 0.0,
     car: Annotated[str, typer.Option(help="Car profile the controller is told (preset or .toml).")] = "ut-automata",
     drive: Annotated[str, typer.Option(help="Drive convention: amrl or ackermann.")] = "amrl",
-    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s].")] = 1.0,
-    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2].")] = 4.0,
-    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2].")] = 4.0,
-    rate: Annotated[float, typer.Option(help="Control rate [Hz].")] = 20.0,
+    max_speed: Annotated[float, typer.Option(help="Speed limit [m/s], at most the car's.")] = 1.0,
+    max_accel: Annotated[float, typer.Option(help="Acceleration limit [m/s^2], at most 100.")] = 4.0,
+    max_decel: Annotated[float, typer.Option(help="Deceleration limit [m/s^2], at most 100.")] = 4.0,
+    rate: Annotated[
+        float, typer.Option(help="Control rate [Hz], up to what f110nav's law keeps within --max-decel.")
+    ] = 20.0,
     raw: Annotated[bool, typer.Option("--raw", help="No state estimator.")] = False,
-    record: Annotated[Path | None, typer.Option(help="Record odometry, commands and status (.mcap).")] = None,
+    record: Annotated[
+        Path | None, typer.Option(help="Record odometry, commands and status (.mcap; the [logs] extra).")
+    ] = None,
     maneuver: Annotated[
         Path | None, typer.Option(help="Send this manoeuvre CSV (t, cmd_velocity) open loop (`f110nav excite`).")
     ] = None,
@@ -746,13 +1048,26 @@ def ros_nav(
         Path | None, typer.Option(help="On exit, write what was learned of the car as a car profile (.toml).")
     ] = None,
 ) -> None:
-    """The navigation node (extra arguments go to ROS, e.g. --ros-args -p wheelbase:=0.33)."""
-    from f110nav.ros.nav_node import NavSettings, run_nav_node
-
-    try:
+    """The navigation node (ROS arguments go after --ros-args, e.g. --ros-args -p wheelbase:=0.33)."""
+    with _checked(car_file=True):
         profile = load_car(car)
-    except ConfigError as error:
-        _config_error(error, car_file=True)
+    with _checked():
+        checks.check_speed("--max-speed", max_speed, profile)
+        checks.number("--max-accel", max_accel, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True, unit="m/s^2")
+        checks.number("--max-decel", max_decel, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True, unit="m/s^2")
+        if maneuver is None:
+            controller = "f110nav-raw" if raw else "f110nav"
+            checks.check_rate("--rate", rate, profile, max_decel, controller, simulated=False)
+        if record is not None:
+            checks.output_file("--record", record, (".mcap",))
+            checks.need_extra("logs", "--record")
+        if learned is not None:
+            checks.output_file("--learned", learned, (".toml",))
+        if maneuver is not None:
+            checks.input_file("--maneuver", maneuver, (".csv",))
+        checks.distinct_outputs({"--record": record, "--learned": learned})
+    from f110nav.ros.nav_node import NavSettings
+
     settings = NavSettings.from_car(
         profile, drive=drive, max_speed=max_speed, max_accel=max_accel, max_decel=max_decel,
         control_rate=rate, estimator=not raw, adapt=adapt,
@@ -763,8 +1078,6 @@ def ros_nav(
             validate_goal(goal, curvature, nav.limits)
     except ConfigError as error:
         _config_error(error)
-    if record is not None and record.suffix != ".mcap":
-        fail(f"--record must end in .mcap, got {str(record)!r}")
     if cpu is not None:
         if not hasattr(os, "sched_getaffinity"):
             fail("--cpu needs Linux (CPU affinity); leave it out here")
@@ -773,11 +1086,11 @@ def ros_nav(
             fail(f"--cpu must be one of the CPUs this process may use ({', '.join(map(str, allowed))}), got {cpu}")
     plan = None
     if maneuver is not None:
-        try:
-            data = np.loadtxt(maneuver, delimiter=",", skiprows=1, ndmin=2)
-            plan = (data[:, 0], data[:, 1])
-        except (OSError, ValueError, IndexError) as error:
-            fail(f"--maneuver {str(maneuver)!r} is not a t,cmd_velocity CSV ({error})")
+        plan = _maneuver(maneuver)
+    with _checked():
+        checks.need_interfaces("ros nav")
+    from f110nav.ros.nav_node import run_nav_node
+
     run_nav_node(
         settings,
         goal=None if goal is None else (goal, curvature),
@@ -790,43 +1103,53 @@ def ros_nav(
     )
 
 
-@ros_app.command("sim", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+def _maneuver(path: Path) -> tuple[Any, Any]:
+    """(times [s], speeds [m/s]) of a t,cmd_velocity CSV: finite, times increasing."""
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        times, speeds = data[:, 0], data[:, 1]
+    except (OSError, ValueError, IndexError) as error:
+        fail(f"--maneuver {str(path)!r} is not a t,cmd_velocity CSV ({' '.join(str(error).split())})")
+    if times.size == 0 or not (np.all(np.isfinite(data[:, :2])) and np.all(np.diff(times) > 0)):
+        fail(f"--maneuver {str(path)!r} must hold finite rows with increasing times t")
+    return times, speeds
+
+
+@ros_app.command("sim", cls=_Command, context_settings=_ROS_ONLY)
 def ros_sim(
     ctx: typer.Context,
     car: Annotated[
-        str, typer.Option(help="Car preset (ut-automata, real-car) or a profile .toml file.")
+        str, typer.Option(help="Car preset (ut-automata, ut-automata-exact, real-car) or a profile .toml file.")
     ] = "ut-automata",
-    seed: Annotated[int, typer.Option(help="Random seed of the simulated car.")] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed of the simulated car [0, 2^32 - 1].")] = 0,
     sim_time: Annotated[bool, typer.Option("--sim-time", help="Publish /clock (run nodes with use_sim_time).")] = False,
-    wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m].")] = 0.324,
+    wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m], (0, 10].")] = 0.324,
 ) -> None:
-    """The simulator node: /odom, /sim/true_pose and /tf out; both drive conventions in."""
+    """The simulator node: /odom, /sim/true_pose and /tf out; both drive conventions in (ROS arguments
+    go after --ros-args)."""
+    with _checked(car_file=True):
+        profile = load_car(car)
+    with _checked():
+        checks.seed("--seed", seed)
+        checks.number("--wheelbase", wheelbase, low=0.0, high=10.0, low_open=True, unit="m")
+        checks.need_interfaces("ros sim")
     from f110nav.ros.sim_node import run_sim_node
 
-    try:
-        profile = load_car(car)
-    except ConfigError as error:
-        _config_error(error, car_file=True)
     run_sim_node(profile, seed=seed, wheelbase=wheelbase, sim_time=sim_time, args=["f110nav", *ctx.args])
 
 
 def _recorder(
     path: Path | None, settings: Callable[[type[DriveSettings]], DriveSettings], *, option: str = "--record"
 ) -> DriveRecorder | None:
-    """A signal-safe recorder for `path` (None: no recording) with the drive's settings."""
+    """A signal-safe recorder for `path` (None: no recording) with the drive's settings (the
+    path and the extra were checked before)."""
     if path is None:
         return None
-    if path.suffix != ".mcap":
-        fail(f"{option} must end in .mcap, got {str(path)!r}")
-    try:
-        from f110nav.logs.recorder import DriveRecorder
-        from f110nav.logs.settings import DriveSettings
-    except ImportError:
-        fail(f"{option} needs rosbags and mcap: pip install 'f110nav[logs]'")
+    from f110nav.logs.recorder import DriveRecorder
+    from f110nav.logs.settings import DriveSettings
+
     try:
         return DriveRecorder(path, metadata=settings(DriveSettings).to_metadata())
-    except ImportError:
-        fail(f"{option} needs rosbags and mcap: pip install 'f110nav[logs]'")
     except OSError as error:
         fail(f"{option} {str(path)!r} cannot be written: {error.strerror}")
 
@@ -835,25 +1158,26 @@ def _recorder(
 def _recording(recorder: DriveRecorder | None) -> Iterator[None]:
     """Close `recorder` however the block ends; on SIGINT / SIGTERM (deferred by the recorder
     until the record being written is whole) say what the file holds and exit 128 + signal."""
+    if recorder is None:
+        yield
+        return
     from f110nav.logs.recorder import RecordingStopped
 
     try:
         yield
     except RecordingStopped as stop:
-        if recorder is None:
-            raise
         recorder.close()
         err_console.print(
-            f"interrupted by {stop}: recording closed, {recorder.summary()}", highlight=False, soft_wrap=True
-        )
+            f"interrupted by {stop}: recording closed, {recorder.summary()}", highlight=False, soft_wrap=True,
+            markup=False,
+        )  # fmt: skip
         raise typer.Exit(code=128 + stop.signum) from None
     finally:
-        if recorder is not None:
-            recorder.close()
+        recorder.close()
 
 
 def _warn(message: str) -> None:
-    err_console.print(f"[yellow]warning:[/yellow] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[yellow]warning:[/yellow] {escape(message)}", highlight=False, soft_wrap=True)
 
 
 def _car_with_latency(car: CarModel, sensor: float | None, actuation: float | None) -> CarModel:
@@ -871,7 +1195,7 @@ def _write_learned(result: DriveResult, car: CarModel, path: Path) -> str:
     from f110nav.sim.presets import car_to_toml, learned_car
 
     if result.learned is None:
-        fail("--learned needs a controller that learns (f110nav with --adapt)")
+        return "learned car profile not written: the controller learned nothing"
     profile = learned_car(car, result.learned)
     description = result.learned.describe()
     try:
@@ -879,26 +1203,6 @@ def _write_learned(result: DriveResult, car: CarModel, path: Path) -> str:
     except OSError as error:
         fail(f"--learned: cannot write {path}: {error.strerror}")
     return f"learned car profile written to {path}"
-
-
-def _controller(
-    name: str,
-    limits: MotionLimits,
-    latency: Latency,
-    rate: float,
-    car: CarModel,
-    *,
-    raw: bool = False,
-    adapt: bool = True,
-) -> Controller:
-    if name == "f110nav" and raw:
-        name = "f110nav-raw"
-    if name == "ruckig":
-        try:
-            load_ruckig()
-        except ConfigError as error:
-            fail(f"--controller ruckig needs {error.allowed}")
-    return make_controller(name, car=car, limits=limits, control_rate=rate, latency=latency, adapt=adapt)
 
 
 def _with_faults(car: CarModel, *, odometry: dict[str, float | None], faults: dict[str, float | None]) -> CarModel:
@@ -922,34 +1226,43 @@ def _pairs(option: str, text: str | None, names: tuple[str, ...], *, need: int) 
 
 
 def _write_plot(result: DriveResult, limits: MotionLimits, path: Path) -> str:
-    try:
-        import matplotlib  # noqa: F401
+    from f110nav.report import plot_drive
 
-        from f110nav.report import plot_drive
-    except ImportError:
-        return "plot skipped: matplotlib is not installed (pip install 'f110nav[plot]')"
-    if path.suffix.lower() not in (".png", ".svg", ".pdf"):
-        fail(f"--plot: must end in .png, .svg or .pdf, got {str(path)!r}")
     plot_drive(result, limits, path, title="")
     return f"plot written to {path}"
 
 
-#: click's ClickException, wherever this typer version keeps it (click itself or typer._click).
-_CLICK_ERROR: type[Exception] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+def command() -> Any:
+    """The click command behind `f110nav`, every help text escaped for rich (so `[m/s]` and
+    `[logs]` show as written, not as markup)."""
+    root = typer.main.get_command(app)
+
+    def escape_all(cmd: Any) -> None:
+        for attr in ("help", "short_help", "epilog"):
+            if isinstance(getattr(cmd, attr, None), str):
+                setattr(cmd, attr, escape(getattr(cmd, attr)))
+        for param in cmd.params:
+            if isinstance(getattr(param, "help", None), str):
+                param.help = escape(param.help)
+        for sub in getattr(cmd, "commands", {}).values():
+            escape_all(sub)
+
+    escape_all(root)
+    return root
 
 
 def main() -> None:
     """Console entry point: click's usage errors become one line too."""
     logging.basicConfig(level=logging.WARNING, format="warning: %(message)s")
     try:
-        code = app(standalone_mode=False)
+        code = command()(standalone_mode=False, prog_name="f110nav")
     except typer.Exit as done:
         sys.exit(done.exit_code)
     except _CLICK_ERROR as error:
-        message = str(getattr(error, "format_message", error.__str__)())
+        message = " ".join(str(getattr(error, "format_message", error.__str__)()).split())
         if not message:  # bare `f110nav`: the help was shown
             sys.exit(0)
-        err_console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+        err_console.print(f"[red]error:[/red] {escape(message)}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except (KeyboardInterrupt, typer.Abort):
         sys.exit(130)

@@ -18,6 +18,10 @@ class ConfigError(ValueError):
         self.value = value
         super().__init__(f"{field} must be {allowed}, got {value!r}")
 
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, object]]:
+        """Pickled with its three fields (a process pool or Dask sends it back whole)."""
+        return type(self), (self.field, self.allowed, self.value)
+
 
 def require_number(field: str, value: object, *, unit: str = "") -> float:
     """Return `value` as a finite float or raise ConfigError."""

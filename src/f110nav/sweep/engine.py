@@ -3,6 +3,9 @@
 The batch engine evaluates `f110nav-raw` (the controller's batch form); every other
 controller runs car by car. A scenario's row depends only on the scenario (its seed included),
 never on the chunk or worker that ran it, so every executor gives the same CSV.
+
+A scenario that fails becomes a row with its `error` (the outcome columns empty) and the others
+go on; nothing but plain rows crosses a process boundary.
 """
 
 from __future__ import annotations
@@ -54,11 +57,39 @@ def plan_chunks(scenarios: Sequence[Scenario], engine: str, chunk: int = 0) -> l
 
 
 def run_task(task: tuple[str, list[Scenario]]) -> list[Row]:
-    """Rows of one task (a picklable top-level function, for process pools and Dask)."""
+    """Rows of one task (a picklable top-level function, for process pools and Dask); a
+    scenario that fails gives a row with its error instead of an outcome."""
     engine, scenarios = task
     if engine == "batch":
-        return _run_batch(scenarios)
-    return [_row(s, outcome_of(_drive(s)), "single") for s in scenarios]
+        try:
+            return _run_batch(scenarios)
+        except Exception as error:  # one bad car must not cost the others: drive them one by one
+            if len(scenarios) == 1:
+                return [failed_row(scenarios[0], error, "batch")]
+            return [row for s in scenarios for row in run_task(("batch", [s]))]
+    rows = []
+    for s in scenarios:
+        try:
+            rows.append(_row(s, outcome_of(_drive(s)), "single"))
+        except Exception as error:
+            rows.append(failed_row(s, error, "single"))
+    return rows
+
+
+def failed_row(s: Scenario, error: BaseException | str, engine: str) -> Row:
+    """The row of a scenario that did not run: its columns, empty outcomes and the error."""
+    row: Row = dict(s.values())
+    row.update(dict.fromkeys(OUTCOME_FIELDS, math.nan))
+    row["slack_periods"] = math.nan
+    row["engine"] = engine
+    row["error"] = error if isinstance(error, str) else describe(error)
+    return row
+
+
+def describe(error: BaseException) -> str:
+    """One line for an error, as a CSV cell: its type and message."""
+    text = " ".join(str(error).split())
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
 def _drive(s: Scenario) -> DriveResult:
@@ -85,4 +116,5 @@ def _row(s: Scenario, outcome: dict[str, float], engine: str) -> Row:
     period = outcome["control_period_s"]
     row["slack_periods"] = (outcome["excess_time_s"] - outcome["dead_time_s"]) / period if period else math.nan
     row["engine"] = engine
+    row["error"] = ""
     return row

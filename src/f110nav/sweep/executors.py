@@ -2,7 +2,9 @@
 
 Both run the same `run_task` on the same tasks, and rows are put back in scenario order, so
 `local` and `dask` give identical CSVs. A LocalCluster started here listens on 127.0.0.1 only
-(scheduler, workers and its dashboard, on a free port).
+(scheduler, workers and its dashboard, on a free port). A task whose worker fails (it died,
+or its result could not come back) gives each of its scenarios a row with that error; the
+other tasks go on.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from f110nav.errors import ConfigError
-from f110nav.sweep.engine import Row, run_task
+from f110nav.sweep.engine import Row, describe, failed_row, run_task
 from f110nav.sweep.spec import Scenario
 
 Task = tuple[str, list[Scenario]]
@@ -31,12 +33,22 @@ def run_local(tasks: Sequence[Task], *, workers: int = 2, progress: Progress | N
                 progress(len(task[1]))
         return _ordered(rows)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_task, task): len(task[1]) for task in tasks}
+        futures = {pool.submit(run_task, task): task for task in tasks}
         for future in as_completed(futures):
-            rows += future.result()
+            task = futures[future]
+            rows += _rows_of(task, future.result)
             if progress:
-                progress(futures[future])
+                progress(len(task[1]))
     return _ordered(rows)
+
+
+def _rows_of(task: Task, result: Callable[[], list[Row]]) -> list[Row]:
+    """The task's rows, or for each of its scenarios a row with the error that lost them."""
+    try:
+        return result()
+    except Exception as error:
+        why = f"worker failed: {describe(error)}"
+        return [failed_row(s, why, task[0]) for s in task[1]]
 
 
 def run_dask(
@@ -64,12 +76,13 @@ def run_dask(
     try:
         with Client(cluster if cluster is not None else scheduler) as client:
             futures = client.map(run_task, list(tasks), pure=False)
-            sizes = {f.key: len(t[1]) for f, t in zip(futures, tasks, strict=True)}
+            by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
             rows: list[Row] = []
             for future in dask_completed(futures):
-                rows += future.result()
+                task = by_key[future.key]
+                rows += _rows_of(task, future.result)
                 if progress:
-                    progress(sizes[future.key])
+                    progress(len(task[1]))
     finally:
         if cluster is not None:
             cluster.close()

@@ -22,6 +22,7 @@ SUMMARY_COLUMNS = (
     "viol.",
     "over.",
     "done",
+    "failed",
 )
 #: A drive overshoots when it passes the goal by more than this [m] (the 1 mm tolerance).
 OVERSHOOT_M = 0.001
@@ -39,25 +40,33 @@ def write_csv(rows: Sequence[Row], path: Path) -> None:
             writer.writerow({k: "" if v is None else (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
 
 
+def failed(rows: Sequence[Row]) -> list[Row]:
+    """The rows of scenarios that did not run (their `error` says why)."""
+    return [r for r in rows if r.get("error")]
+
+
 def summary(rows: Sequence[Row]) -> list[list[str]]:
-    """Per controller: stop error, T - T*, violations, overshoots and completed drives."""
+    """Per controller: stop error, T - T*, violations, overshoots, completed and failed drives
+    (the statistics over the drives that ran)."""
     table = []
     for controller in dict.fromkeys(str(r["controller"]) for r in rows):
         mine = [r for r in rows if r["controller"] == controller]
-        err = np.abs([_f(r["final_error_m"]) for r in mine]) * 1000.0
-        excess = np.array([_f(r["excess_time_s"]) for r in mine])
+        ran = [r for r in mine if not r.get("error")]
+        err = np.abs([_f(r["final_error_m"]) for r in ran]) * 1000.0
+        excess = np.array([_f(r["excess_time_s"]) for r in ran])
+        stats = ["-"] * 5
+        if ran:
+            stats = [f"{np.median(err):.3g}", f"{np.percentile(err, 95):.3g}", f"{err.max():.3g}"]
+            stats += [f"{np.median(excess):+.3f}", f"{excess.max():+.3f}"]
         table.append(
             [
                 controller,
                 str(len(mine)),
-                f"{np.median(err):.3g}",
-                f"{np.percentile(err, 95):.3g}",
-                f"{err.max():.3g}",
-                f"{np.median(excess):+.3f}",
-                f"{excess.max():+.3f}",
-                str(sum(_f(r["violations"]) > 0 for r in mine)),
-                str(sum(_f(r["overshoot_m"]) > OVERSHOOT_M for r in mine)),
-                str(sum(_f(r["completed"]) > 0 for r in mine)),
+                *stats,
+                str(sum(_f(r["violations"]) > 0 for r in ran)),
+                str(sum(_f(r["overshoot_m"]) > OVERSHOOT_M for r in ran)),
+                str(sum(_f(r["completed"]) > 0 for r in ran)),
+                str(len(mine) - len(ran)),
             ]
         )
     return table
@@ -76,6 +85,7 @@ def write_heatmap(rows: Sequence[Row], x: str, y: str, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = [r for r in rows if not r.get("error")]
     controllers = list(dict.fromkeys(str(r["controller"]) for r in rows))
     xs, x_labels = _bins([r[x] for r in rows])
     ys, y_labels = _bins([r[y] for r in rows])

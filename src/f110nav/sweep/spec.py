@@ -19,6 +19,12 @@
 
 An axis left out takes its default; `latency_*`, noise and scale axes default to the preset's
 values. The controller assumes latency = true latency * (1 + latency_error).
+
+Before any scenario is built, the spec is checked as a whole: its size (refused before the
+grid is expanded), and the combinations its axes make (assumed latency within its bound, speed
+limits within each car's, control rates each car and controller can take, every drive within
+the simulated-time bound, the extras the controllers need). In random mode a range counts
+with both ends, so every drawn scenario lies within what was checked.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from f110nav import checks
 from f110nav.controllers import CONTROLLERS
 from f110nav.core.limits import MAX_LATENCY_S, Latency, MotionLimits
 from f110nav.errors import ConfigError, require_range
@@ -69,6 +76,8 @@ AXES: dict[str, Axis] = {
 }
 _SWEEP_KEYS = {"mode", "samples", "seed", "repeats", "engine", "chunk"}
 ENGINES = ("auto", "single", "batch")
+#: The most scenarios one sweep may hold (grids are counted before they are expanded).
+MAX_SCENARIOS = 10**7
 
 
 @dataclass(frozen=True)
@@ -124,18 +133,18 @@ class SweepSpec:
     varying: tuple[str, ...]  # axes with more than one value
 
 
-def load_spec(path: Path) -> SweepSpec:
+def load_spec(path: Path, *, max_sim_time: float = checks.MAX_SIM_TIME_S) -> SweepSpec:
     """Read and validate a spec file; ConfigError names the offending key."""
     try:
         data = tomllib.loads(path.read_text())
     except OSError as error:
         raise ConfigError("SPEC", "a readable TOML file", f"{path} ({error.strerror})") from None
-    except tomllib.TOMLDecodeError as error:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise ConfigError("SPEC", "valid TOML", f"{path}: {error}") from None
-    return parse_spec(data)
+    return parse_spec(data, max_sim_time=max_sim_time)
 
 
-def parse_spec(data: Mapping[str, Any]) -> SweepSpec:
+def parse_spec(data: Mapping[str, Any], *, max_sim_time: float = checks.MAX_SIM_TIME_S) -> SweepSpec:
     for key in data:
         if key not in ("sweep", "axes", "plot"):
             raise ConfigError(key, "one of the tables [sweep], [axes], [plot]", key)
@@ -162,19 +171,23 @@ def parse_spec(data: Mapping[str, Any]) -> SweepSpec:
             )
         repeats = _int(sweep, "repeats", 1, 1, 10**6)
         values = {name: _grid_values(name, axes.get(name)) for name in AXES}
+        count = math.prod(len(v) for v in values.values()) * repeats
+        if count > MAX_SCENARIOS:
+            sizes = " x ".join(str(len(v)) for v in values.values() if len(v) > 1)
+            raise ConfigError("axes", f"at most {MAX_SCENARIOS:,} scenarios in all", f"{sizes} x {repeats} = {count:,}")
+        check_combinations(values, max_sim_time=max_sim_time)
         combos = list(product(*values.values()))
         rows = [dict(zip(AXES, combo, strict=True)) for combo in combos for _ in range(repeats)]
         varying = tuple(n for n, v in values.items() if len(v) > 1)
     else:
         if "repeats" in sweep:
             raise ConfigError("sweep.repeats", "only in grid mode (random mode draws `samples`)", sweep["repeats"])
-        samples = _int(sweep, "samples", 100, 1, 10**7)
+        samples = _int(sweep, "samples", 100, 1, MAX_SCENARIOS)
+        check_combinations({name: _candidates(name, axes.get(name)) for name in AXES}, max_sim_time=max_sim_time)
         rng = np.random.default_rng(seed)
         columns = {name: _draw(name, axes.get(name), samples, rng) for name in AXES}
         rows = [{name: columns[name][i] for name in AXES} for i in range(samples)]
         varying = tuple(n for n in AXES if isinstance(axes.get(n), dict) or len(_grid_values(n, axes.get(n))) > 1)
-    if len(rows) > 10**7:
-        raise ConfigError("axes", "at most 10 000 000 scenarios", len(rows))
     scenarios = tuple(Scenario(index=i, seed=seed * 10_000_019 + i, **row) for i, row in enumerate(rows))  # type: ignore[arg-type]
     return SweepSpec(mode, scenarios, str(engine), chunk, _plot_axes(_table(data, "plot"), varying), varying)
 
@@ -217,6 +230,48 @@ def _grid_values(name: str, given: object) -> list[object]:
     if not items:
         raise ConfigError(f"axes.{name}", "a non-empty list", given)
     return [_check_value(name, v, f"axes.{name}[{i}]") for i, v in enumerate(items)]
+
+
+def _candidates(name: str, given: object) -> list[object]:
+    """The values a random-mode axis can take: its list, or both ends of its range."""
+    if isinstance(given, dict) and set(given) == {"min", "max"} and name not in ("controller", "preset"):
+        return [_check_value(name, given[end], f"axes.{name}.{end}") for end in ("min", "max")]
+    return _grid_values(name, given) if not isinstance(given, dict) else [AXES[name].default]
+
+
+def check_combinations(values: Mapping[str, list[Any]], *, max_sim_time: float = checks.MAX_SIM_TIME_S) -> None:
+    """Refuse axes that combine into a scenario no drive can run (`checks.Refused`, one line
+    naming the axes). `values`: every axis' values (None: the preset's). Each check takes the
+    worst corner, which a grid holds as a scenario of its own."""
+    for controller in values["controller"]:
+        checks.controller_extra("axes.controller", controller)
+    worst_error = max(values["latency_error"])
+    d = max(abs(x) for x in values["distance"])
+    slowest = MotionLimits(min(values["max_speed"]), min(values["max_accel"]), min(values["max_decel"]))
+    rates = (min(values["control_rate"]), max(values["control_rate"]))
+    for preset in values["preset"]:
+        car = _preset(preset)
+        for name, own in (("latency_sensor", car.latency.sensor), ("latency_actuation", car.latency.actuation)):
+            true = max(own if v is None else v for v in values[name])
+            assumed = true * (1.0 + worst_error)
+            if assumed > MAX_LATENCY_S:
+                raise checks.Refused(
+                    f"axes.{name} x (1 + axes.latency_error) must be at most {MAX_LATENCY_S:g} s (the latency the "
+                    f"controller assumes), got {true:g} s x (1 + {worst_error:g}) = {assumed:g} s on {preset}"
+                )
+        checks.check_speed(f"axes.max_speed (preset {preset})", max(values["max_speed"]), car)
+        for controller in values["controller"]:
+            for rate in rates:
+                option = f"axes.control_rate ({controller} on {preset})"
+                checks.check_rate(option, rate, car, slowest.max_decel, controller)
+        checks.check_work(
+            f"a drive of {d:g} m at {slowest.max_speed:g} m/s, {slowest.max_accel:g} / {slowest.max_decel:g} m/s^2 "
+            f"on {preset}",
+            checks.drive_work(d, slowest, car, rates[0]),
+            max_sim_time=max_sim_time,
+            max_output_gb=math.inf,
+            recording=False,
+        )
 
 
 def _draw(name: str, given: object, n: int, rng: np.random.Generator) -> list[object]:
