@@ -66,7 +66,9 @@ def test_seed_baseline_runs_through_the_same_cli(tmp_path: Path) -> None:
 
 def test_car_profile_file(tmp_path: Path) -> None:
     profile = tmp_path / "car.toml"
-    profile.write_text('name = "mine"\n[speed_loop]\nmodel = "first_order"\ntau_up = 0.1\ntau_down = 0.05\n')
+    profile.write_text(
+        'name = "mine"\n[speed_loop]\nmodel = "first_order"\ntau_up = 0.1\ntau_down = 0.05\nsaturation = 8.0\n'
+    )
     out = run("drive", "1", "--car", str(profile), "--json", "--no-plot")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)

@@ -55,7 +55,7 @@ class _Command(TyperCommand):
     hands `--ros-args` and everything after it to ROS, nothing else."""
 
     def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
-        ros = args.index(ROS_ARGS) if self.allow_extra_args and ROS_ARGS in args else len(args)
+        ros = args.index(ROS_ARGS) if ctx.allow_extra_args and ROS_ARGS in args else len(args)
         own, to_ros = args[:ros], args[ros:]
         known = sorted({name for p in self.get_params(ctx) for name in (*p.opts, *p.secondary_opts)})
         for token in own:
@@ -67,7 +67,7 @@ class _Command(TyperCommand):
                 hint = f": did you mean {close[0]}?" if close else f" (see `{ctx.command_path} --help`)"
                 raise _USAGE_ERROR(f"{ctx.command_path}: no such option {name}{hint}", ctx=ctx)
         rest = super().parse_args(ctx, own)
-        if self.allow_extra_args:
+        if ctx.allow_extra_args:
             if ctx.args:
                 raise _USAGE_ERROR(
                     f"{ctx.command_path}: unexpected argument {ctx.args[0]!r} (ROS arguments go after {ROS_ARGS})",
@@ -340,7 +340,7 @@ def drive(
     except ConfigError as error:
         _config_error(error, assumed=True)
     with _checked():
-        _moving_car(car_model, {"drop_rate": drop_rate, "burst_rate": burst_rate})
+        _moving_car(car_model, {"drop_rate": drop_rate, "burst_rate": burst_rate}, car)
         checks.number("DISTANCE", distance, low=-MAX_DISTANCE, high=MAX_DISTANCE, unit="m")
         checks.check_speed("--max-speed", max_speed, car_model)
         checks.number("--max-accel", max_accel, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True, unit="m/s^2")
@@ -419,11 +419,11 @@ def _bounds(max_sim_time: float, max_output_gb: float) -> None:
     checks.number("--max-output-gb", max_output_gb, low=0.0, high=1e6, low_open=True, unit="GB")
 
 
-def _moving_car(car: CarModel, given: dict[str, float | None]) -> None:
+def _moving_car(car: CarModel, given: dict[str, float | None], profile: str) -> None:
     """Refuse odometry that never arrives (every message dropped, or one endless loss burst)."""
     for name, value in given.items():
         if getattr(car.faults, name) >= 1.0:
-            option = f"--{name.replace('_', '-')}" if value is not None else f"--car faults.{name}"
+            option = f"--{name.replace('_', '-')}" if value is not None else f"--car {profile}: faults.{name}"
             raise Refused(
                 f"{option} must be in [0, 1) (at 1 no odometry ever arrives), got {getattr(car.faults, name)!r}"
             )

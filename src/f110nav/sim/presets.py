@@ -31,6 +31,10 @@ _SECTIONS = {
 }
 
 
+#: What a profile's speed loop must state (a model's physics is never filled in by defaults).
+_SPEED_LOOP_NEEDS = {"rate_limited": ("accel",), "first_order": ("tau_up", "tau_down", "saturation")}
+
+
 def preset_names() -> list[str]:
     """Names of the shipped presets."""
     folder = resources.files("f110nav.sim") / "presets"
@@ -62,11 +66,16 @@ def car_from_dict(data: dict[str, Any], *, where: str = "profile") -> CarModel:
             if key not in keys:
                 raise ConfigError(f"{where}: {section}.{key}", "one of " + ", ".join(sorted(keys)), key)
         sections[section] = values
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise ConfigError(f"{where}: {key}", 'a string (in quotes: name = "my-car")', data[key])
     loop_data = data.get("speed_loop", {"model": "rate_limited"})
     if not isinstance(loop_data, dict):
         raise ConfigError(f"{where}: [speed_loop]", "a table", loop_data)
     try:
         loop = speed_loop_from_dict(loop_data) if loop_data else RateLimited(9.0)
+        if "speed_loop" in data:
+            _complete(loop_data)
         return CarModel(
             name=str(data.get("name", where)),
             speed_loop=loop,
@@ -77,6 +86,15 @@ def car_from_dict(data: dict[str, Any], *, where: str = "profile") -> CarModel:
         )
     except ConfigError as error:
         raise ConfigError(f"{where}: {error.field}", error.allowed, error.value) from None
+
+
+def _complete(loop: dict[str, Any]) -> None:
+    """A speed loop states its model's physics: none of it is filled in by defaults."""
+    model = str(loop.get("model"))
+    needs = _SPEED_LOOP_NEEDS.get(model, ())
+    for key in needs:
+        if key not in loop:
+            raise ConfigError(f"speed_loop.{key}", f"given (a {model} speed loop needs {', '.join(needs)})", None)
 
 
 def car_to_toml(car: CarModel, *, description: str = "") -> str:
