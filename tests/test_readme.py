@@ -145,7 +145,7 @@ def test_the_figure_is_in_the_repo_and_its_caption_is_what_its_command_gives(tmp
 
 def test_the_layout_block_matches_the_tree() -> None:
     section = README[README.index("## Layout") :]
-    layout = blocks("text")[[i for i, b in enumerate(blocks("text")) if b.startswith("src/f110nav/")][0]]
+    layout = next(b for b in blocks("text") if b.startswith("src/f110nav/"))
     assert layout in section
     package = ROOT / "src" / "f110nav"
     entries = re.findall(r"^  ([a-z_]+(?:\.py|/))", layout, flags=re.MULTILINE)
