@@ -467,6 +467,7 @@ def excite(
     with _checked():
         checks.number("--rate", rate, low=1.0, high=1000.0, unit="Hz")
         _command_rate("--rate", rate, profile)
+        _moving_car(profile, {"drop_rate": None, "burst_rate": None}, car)
         checks.seed("--seed", seed)
         checks.output_file("--out", out, (".csv",))
         if simulate is not None:
@@ -663,7 +664,7 @@ def _identification_json(result: Identification) -> dict[str, Any]:
 def _identification_table(result: Identification, log: Path, measured_scale: bool) -> Any:
     from rich.table import Table
 
-    table = Table(title=f"identified from {log}")
+    table = Table(title=escape(f"identified from {log}"))
     table.add_column("quantity")
     table.add_column("value", justify="right")
     table.add_column("standard error", justify="right")
@@ -744,6 +745,10 @@ def replay(
         for option, value in (("--max-speed", max_speed), ("--max-accel", max_accel), ("--max-decel", max_decel)):
             if value is not None:
                 checks.number(option, value, low=0.0, high=MAX_LIMIT_ACCEL, low_open=True)
+        if goal is not None:
+            checks.number("--goal", goal, low=-MAX_DISTANCE, high=MAX_DISTANCE, unit="m")
+        if curvature is not None:
+            checks.number("--curvature", curvature, low=-MAX_LIMIT_ACCEL, high=MAX_LIMIT_ACCEL, unit="1/m")
     with _checked(car_file=True):
         given_car = None if car is None else load_car(car)
 
@@ -1104,14 +1109,18 @@ def ros_nav(
 
 
 def _maneuver(path: Path) -> tuple[Any, Any]:
-    """(times [s], speeds [m/s]) of a t,cmd_velocity CSV: finite, times increasing."""
+    """(times [s], speeds [m/s]) of a t,cmd_velocity CSV (`f110nav excite`): finite, times increasing."""
+    shown = f"--maneuver {str(path)!r}"
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        times, speeds = data[:, 0], data[:, 1]
-    except (OSError, ValueError, IndexError) as error:
-        fail(f"--maneuver {str(path)!r} is not a t,cmd_velocity CSV ({' '.join(str(error).split())})")
-    if times.size == 0 or not (np.all(np.isfinite(data[:, :2])) and np.all(np.diff(times) > 0)):
-        fail(f"--maneuver {str(path)!r} must hold finite rows with increasing times t")
+        header = path.read_text(encoding="utf-8-sig").partition("\n")[0]
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8-sig")
+    except (OSError, ValueError, UnicodeDecodeError) as error:
+        fail(f"{shown} is not a t,cmd_velocity CSV ({' '.join(str(error).split())})")
+    if [name.strip() for name in header.split(",")] != ["t", "cmd_velocity"] or data.shape[1] != 2:
+        fail(f"{shown} must have the header t,cmd_velocity and two numbers a row (as `f110nav excite` writes)")
+    times, speeds = data[:, 0], data[:, 1]
+    if times.size == 0 or not (np.all(np.isfinite(data)) and np.all(np.diff(times) > 0)):
+        fail(f"{shown} must hold finite rows with increasing times t")
     return times, speeds
 
 
