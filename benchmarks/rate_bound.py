@@ -22,7 +22,10 @@ DISTANCES = np.linspace(0.05, 0.6, 12)
 
 
 def peaks(car_name: str, decel: float, rate: float) -> tuple[int, float, float]:
-    """Drives beyond the limit (1 % slack), worst peak / limit, worst per-tick decel / limit."""
+    """Drives beyond the limit (1 % slack), worst peak / limit (per control period, as the drive
+    reports it), worst fall per simulator step over the step's own duration / limit (a "ut"
+    plant changes speed once per tick; on the exact car the speed loop moves within a period
+    faster than the limit by design, so that column is only given for the ut plant)."""
     car = load_car(car_name)
     limits = MotionLimits(min(1.0, 2.0 * decel), 4.0, decel)
     bad, worst, worst_tick = 0, 0.0, 0.0
@@ -37,7 +40,7 @@ def peaks(car_name: str, decel: float, rate: float) -> tuple[int, float, float]:
 
 def main() -> None:
     print("| car | max_decel [m/s^2] | rate [Hz] | rate / bound | drives beyond the limit | worst peak / limit "
-          "(per control period) | worst per simulator step / limit |")  # fmt: skip
+          "(per control period) | worst per 5 ms tick / limit |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
     for decel in (4.0, 1.0, 0.25):
         bound = law_max_rate(decel)
@@ -45,9 +48,9 @@ def main() -> None:
             rate = round(bound * factor, 1)
             if rate > 1000.0:
                 continue
-            bad, worst, tick = peaks("ut-automata-exact", decel, rate)
+            bad, worst, _ = peaks("ut-automata-exact", decel, rate)
             print(f"| ut-automata-exact | {decel:g} | {rate:g} | {factor:.2f} | {bad}/{DISTANCES.size} | {worst:.3f} "
-                  f"| {tick:.3f} |")  # fmt: skip
+                  "| - |")  # fmt: skip
     for rate in (200.0, 400.0, 1000.0):
         bad, worst, tick = peaks("ut-automata", 4.0, rate)
         print(f"| ut-automata | 4 | {rate:g} | - | {bad}/{DISTANCES.size} | {worst:.3f} | {tick:.3f} |")
