@@ -24,24 +24,10 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: its tests' blocker
+from tests.extras_blocker import BLOCKER, NO_EXTRAS
+
 BOUND_S = 2.0
-BLOCKER = """
-import importlib.abc, sys
-BLOCKED = set(sys.argv[1].split(","))
-class Blocker(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
-            raise ModuleNotFoundError(f"No module named {name!r} (blocked)", name=name)
-        return None
-sys.meta_path.insert(0, Blocker())
-sys.argv = ["f110nav", *sys.argv[2:]]
-from f110nav.cli import main
-main()
-"""
-NO_EXTRAS = (
-    "matplotlib,rosbags,mcap,mcap_ros2,ruckig,dask,distributed,rclpy,rpyutils,nav_msgs,geometry_msgs,std_msgs,"
-    "rosgraph_msgs,amrl_msgs,ackermann_msgs,tf2_msgs,f110nav_msgs"
-)
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from rosbags.rosbag2 import Reader
 from f110nav.logs.recorder import typestore
 
 F110NAV = [sys.executable, "-m", "f110nav.cli"]
-DRIVE = ["drive", "3000", "--no-plot", "--json", "--record"]
+DRIVE = ["drive", "3000", "--max-sim-time", "7000", "--no-plot", "--json", "--record"]  # long: to be interrupted
 EXCITE = ["excite", "--rate", "400", "--out", "m.csv", "--simulate"]  # 400 Hz commands: a longer run
 ROS_NAV = ["ros", "nav", "--rate", "40", "--record"]
 MESSAGE_OPCODE = 0x05

@@ -16,30 +16,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.extras_blocker import BLOCKER, NO_EXTRAS
+
 EXE = [sys.executable, "-m", "f110nav.cli"]
 #: The acceptance bound on a refusal [s] (Python start-up and imports included).
 REFUSAL_S = 2.0
-
-#: Imports that fail, as in a plain `pip install -e .` (no extras): a meta-path finder that
-#: refuses them before anything else may find them.
-BLOCKER = """
-import importlib.abc, sys
-BLOCKED = set(sys.argv[1].split(","))
-class Blocker(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
-            raise ModuleNotFoundError(f"No module named {name!r} (blocked)", name=name)
-        return None
-sys.meta_path.insert(0, Blocker())
-sys.argv = ["f110nav", *sys.argv[2:]]
-from f110nav.cli import main
-main()
-"""
-#: What each extra brings (pyproject.toml), blocked all at once.
-NO_EXTRAS = (
-    "matplotlib,rosbags,mcap,mcap_ros2,ruckig,dask,distributed,rclpy,rpyutils,nav_msgs,geometry_msgs,std_msgs,"
-    "rosgraph_msgs,amrl_msgs,ackermann_msgs,tf2_msgs,f110nav_msgs"
-)
 
 
 def run(args: Sequence[str], cwd: Path, *, blocked: str = "") -> tuple[subprocess.CompletedProcess[str], float]:

@@ -178,7 +178,7 @@ def _interrupt(tmp_path: Path, name: str, args: list[str], sig: int, delay: floa
     return process.returncode, err, path
 
 
-DRIVE = ["drive", "3000", "--no-plot", "--json", "--record"]
+DRIVE = ["drive", "3000", "--max-sim-time", "7000", "--no-plot", "--json", "--record"]  # long: to be interrupted
 EXCITE = ["excite", "--out", "m.csv", "--simulate"]
 
 
@@ -243,4 +243,4 @@ def test_recover_refuses_what_it_cannot_recover(tmp_path: Path) -> None:
     assert "not an MCAP file" in one_error_line(cli("logs", "recover", str(text), str(tmp_path / "out.mcap")))
     same = one_error_line(cli("logs", "recover", str(text), str(text)))
     assert "another file" in same
-    assert "is not a file" in one_error_line(cli("logs", "recover", str(tmp_path / "nope.mcap"), str(text)))
+    assert "does not exist" in one_error_line(cli("logs", "recover", str(tmp_path / "nope.mcap"), str(text)))
