@@ -97,6 +97,7 @@ _OPTION_OF = {
     "distance": "DISTANCE",
     "curvature": "--curvature",
     "car": "--car",
+    "drive": "--drive",
     "odometry.position_noise": "--position-noise",
     "odometry.speed_noise": "--speed-noise",
     "odometry.scale_error": "--scale-error",
@@ -367,14 +368,15 @@ def drive(
         )  # fmt: skip
     except ConfigError as error:
         _config_error(error)
-    # -- the run ---------------------------------------------------------------------------------
+    # -- the run (the recording's file appears as the drive starts) --------------------------------
+    expected = work.optimal_time_s + car_model.latency.total + 0.5
+    progress = _Progress(f"drive {distance:g} m (simulated s)", expected, enabled=not as_json)
     recorder = _recorder(record, lambda settings: settings(
         source="drive", controller="f110nav-raw" if raw else controller,
         car=car_model, control_rate=rate, limits=limits, latency=assumed, goal=(distance, curvature), seed=seed,
         adapt=adapt,
     ))  # fmt: skip
-    expected = work.optimal_time_s + car_model.latency.total + 0.5
-    with _recording(recorder), _Progress(f"drive {distance:g} m (simulated s)", expected, enabled=not as_json) as bar:
+    with _recording(recorder), progress as bar:
         if recorder is not None:
             from f110nav.logs.recorder import GoalRecorder
 
@@ -486,12 +488,13 @@ def excite(
         return
     from f110nav.logs.excite import run_excitation
 
+    progress = _Progress("simulating the manoeuvre", None)  # before the recording's file appears
     recorder = _recorder(
         simulate,
         lambda settings: settings(source="excite", controller="manoeuvre", car=profile, control_rate=rate, seed=seed),
         option="--simulate",
     )
-    with _recording(recorder), _Progress("simulating the manoeuvre", None):
+    with _recording(recorder), progress:
         run_excitation(profile, seed=seed, rate=rate, observer=recorder)
     console.print(f"simulated on {profile.name}: log recorded to {simulate}", markup=False, highlight=False)
 
