@@ -181,7 +181,8 @@ def law_max_rate(max_decel: float, tolerance: float = TOLERANCE_M) -> float:
     QUIET_SHARE of the tolerance (v T <= 0.01 tol). Its last braking speeds are at most two
     periods' fall (v < 2 b T); so that stop is a deceleration v / T beyond b (1 + slack) only if
     (1 + slack) b T^2 < 0.01 tol, i.e. above sqrt((1 + slack) b / (0.01 tol)): 635.6 Hz at
-    4 m/s^2 (measured: none beyond the limit at 635.6 Hz, up to 2.25 x from 655 Hz).
+    4 m/s^2 (benchmarks/rate_bound.py: none beyond the limit at 635.6 Hz; 1.04 x at 655 Hz, up to
+    2.25 x at 975 Hz).
     """
     return math.sqrt((1.0 + LIMIT_SLACK) * max_decel / (QUIET_SHARE * tolerance))
 
