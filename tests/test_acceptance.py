@@ -63,10 +63,10 @@ def test_random_drives_stop_within_a_millimetre_in_near_minimum_time(
 def untold_response_s(car: CarModel, told_latency: Latency, rate: float) -> float:
     """How late [s] a car may answer a brake it was not told about: its own braking lag (a
     first-order loop's tau_down; a controller told a rate limit plans none), the dead time it
-    was told wrong, and two control periods to notice. Past the goal by more than max speed
-    times this, plus 5 cm, is a runaway."""
+    was told wrong, and two control periods and an odometry interval to notice. Past the goal
+    by more than max speed times this, plus 5 cm, is a runaway."""
     lag = car.speed_loop.tau_down if isinstance(car.speed_loop, FirstOrder) else 0.0
-    return lag + abs(car.latency.total - told_latency.total) + 2.0 / rate
+    return lag + abs(car.latency.total - told_latency.total) + 2.0 / rate + 1.0 / car.odom_rate
 
 
 @st.composite

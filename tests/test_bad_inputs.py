@@ -186,7 +186,7 @@ def test_without_extras_a_drive_still_runs_and_skips_the_default_plot(tmp_path: 
         ),
         ("[axes]\ndistance = [1.0]\nmax_speed = [1.0, 20.0]\n", ["axes.max_speed", "(0, 8] m/s"]),
         ("[axes]\ncontrol_rate = [5.0, 20.0]\n", ["axes.control_rate", "(10, 200] Hz"]),
-        ('[axes]\npreset = ["ut-automata-exact"]\ncontrol_rate = [900.0]\n', ["axes.control_rate", "635.6"]),
+        ('[axes]\npreset = ["ut-automata-exact"]\ncontrol_rate = [1500.0]\n', ["axes.control_rate", "[1, 1000] Hz"]),
         ("[axes]\ndistance = [10000.0]\nmax_speed = [0.001]\n", ["would simulate up to", "--max-sim-time"]),
         (
             "[sweep]\nrepeats = 100\n[axes]\n"
@@ -281,9 +281,7 @@ def test_car_profiles(work: Path, profile: str, names: list[str]) -> None:
     assert_refused(["drive", "2", "--car", "mine.toml"], work, "mine.toml", *names)
 
 
-# -- the control law's deceleration limit ----------------------------------------------------------
-@pytest.mark.parametrize(("decel", "top"), [("4", "635.6"), ("1", "317.8")])
-def test_rates_beyond_what_the_law_respects_are_refused(work: Path, decel: str, top: str) -> None:
-    too_fast = str(float(top) * 1.03)
-    args = ["drive", "2", "--car", "ut-automata-exact", "--max-decel", decel, "--rate", too_fast]
-    assert_refused(args, work, "--rate", f"(10, {top}] Hz", "brake harder than max_decel")
+# -- the highest control rate ---------------------------------------------------------------------
+def test_rates_beyond_the_highest_are_refused(work: Path) -> None:
+    args = ["drive", "2", "--car", "ut-automata-exact", "--rate", "1500"]
+    assert_refused(args, work, "--rate", "(10, 1000] Hz", "the highest control rate")

@@ -113,28 +113,27 @@ def test_the_simulated_time_bound_is_the_run_drive_time_limit() -> None:
 
 # -- the rate the law respects ---------------------------------------------------------------------
 @pytest.mark.parametrize("decel", [4.0, 1.0])
-def test_at_the_top_accepted_rate_the_law_keeps_the_deceleration_limit(decel: float) -> None:
-    """Real drives on the exact car: none beyond the limit at the bound, some 5 % above it."""
+def test_above_the_old_rate_bound_the_law_keeps_the_deceleration_limit(decel: float) -> None:
+    """Real drives on the exact car, at and well above the rate where a stop at once used to
+    brake beyond the limit (1.05 x: 2 of 12 drives did, 1.3 x: 9 of 12): none does now."""
     car = load_car("ut-automata-exact")
     limits = MotionLimits(1.0, 4.0, decel)
-    top = checks.rate_range(car, decel, "f110nav")[1]
-    assert top == pytest.approx(checks.law_max_rate(decel), abs=0.1)
-    peaks = {}
-    for rate in (top, 1.05 * top):
-        peaks[rate] = [
+    bound = checks.law_max_rate(decel)
+    assert checks.rate_range(car, decel, "f110nav")[1] == 1000.0
+    for rate in (bound, 1.05 * bound, 1.3 * bound):
+        peaks = [
             run_drive(
                 navigation_for(car, limits, rate), car, distance=d, limits=limits, control_rate=rate
             ).max_decel_mps2
             for d in (0.1, 0.2, 0.3, 0.4, 0.5)
         ]
-    assert max(peaks[top]) <= decel * 1.01
-    assert max(peaks[1.05 * top]) > decel * 1.01  # the bound is where the law breaks, not below
+        assert max(peaks) <= decel * 1.01, (rate, peaks)
 
 
 def test_rates_on_the_ut_plant_stop_at_its_tick_rate() -> None:
     car = load_car("ut-automata")
     assert checks.rate_range(car, 4.0, "f110nav") == (10.0, 200.0, "ut-automata takes one command per 5 ms tick")
-    assert checks.rate_range(car, 4.0, "f110nav", simulated=False)[1] == 635.6
+    assert checks.rate_range(car, 4.0, "f110nav", simulated=False)[1] == 1000.0
     assert checks.rate_range(car, 100.0, "seed-1.1", simulated=False)[1] == 1000.0
 
 

@@ -28,8 +28,8 @@ MAX_SEED = 2**32 - 1
 #: The controller's stop tolerance [m] (Navigation's default, which every command uses).
 TOLERANCE_M = 0.001
 #: `Navigation` stops at once when one more period at the current speed moves the car less than
-#: this share of the tolerance; above a rate bound (see `law_max_rate`) that stop is a
-#: deceleration beyond the limit.
+#: this share of the tolerance (and, since that stop may come from two periods' fall at a high
+#: rate, only from a speed the deceleration limit can take off in one period).
 QUIET_SHARE = 0.01
 
 #: The optional extras and the modules each brings (what `pip install 'f110nav[EXTRA]'` adds).
@@ -42,7 +42,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
 }
 #: Controllers that need an extra.
 CONTROLLER_EXTRAS = {"ruckig": "ruckig"}
-#: Controllers whose control law `law_max_rate` bounds (f110nav's own).
+#: f110nav's own controllers (what `--learned` and `--raw` apply to).
 F110NAV_CONTROLLERS = ("f110nav", "f110nav-raw")
 
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
@@ -175,14 +175,11 @@ def controller_extra(option: str, controller: str) -> None:
 
 # -- the rate and the limits a drive may use ----------------------------------------------------
 def law_max_rate(max_decel: float, tolerance: float = TOLERANCE_M) -> float:
-    """Highest control rate [Hz] at which f110nav's law keeps a stop within `max_decel`.
-
-    The law commands 0 at once once a period at the current speed v moves less than
-    QUIET_SHARE of the tolerance (v T <= 0.01 tol). Its last braking speeds are at most two
-    periods' fall (v < 2 b T); so that stop is a deceleration v / T beyond b (1 + slack) only if
-    (1 + slack) b T^2 < 0.01 tol, i.e. above sqrt((1 + slack) b / (0.01 tol)): 635.6 Hz at
-    4 m/s^2 (benchmarks/rate_bound.py: none beyond the limit at 635.6 Hz; 1.04 x at 655 Hz, up to
-    2.25 x at 975 Hz).
+    """The control rate [Hz] above which stopping at once, as soon as a period at the current
+    speed v moves less than QUIET_SHARE of the tolerance, would brake beyond `max_decel`: the
+    last braking speeds are at most two periods' fall (v < 2 b T), so that stop exceeds b (1 +
+    slack) once (1 + slack) b T^2 < 0.01 tol. The law now also requires v <= b T for it, so it
+    keeps the limit above this rate too (benchmarks/rate_bound.py measures both sides).
     """
     return math.sqrt((1.0 + LIMIT_SLACK) * max_decel / (QUIET_SHARE * tolerance))
 
@@ -196,10 +193,6 @@ def rate_range(car: CarModel, max_decel: float, controller: str, *, simulated: b
     high, why = 1000.0, "the highest control rate"
     if simulated and car.integration == "ut" and 1.0 / car.step < high:
         high, why = 1.0 / car.step, f"{car.name} takes one command per {car.step * 1000:g} ms tick"
-    if controller in F110NAV_CONTROLLERS:
-        law = math.floor(law_max_rate(max_decel) * 10.0) / 10.0
-        if law < high:
-            high, why = law, f"f110nav's stop would brake harder than max_decel {max_decel:g} m/s^2"
     return low, high, why
 
 

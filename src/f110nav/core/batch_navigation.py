@@ -287,7 +287,8 @@ class BatchNavigation:
         """Would commanding 0 now move each car less than 1 % of the tolerance?"""
         negligible = 0.01 * self.tolerance
         roll = np.abs(self.loop.propagate(speed, np.zeros_like(speed), np.full(speed.shape, _FOREVER_S))[1])
-        quiet: NDArray[np.bool_] = (np.abs(speed) * self.period <= negligible) & (roll <= negligible)
+        slow = (np.abs(speed) * self.period <= negligible) & (np.abs(speed) <= self.plan.down)
+        quiet: NDArray[np.bool_] = slow & (roll <= negligible)
         return quiet
 
     def _record(self, now: float, velocity: Array) -> None:

@@ -699,7 +699,7 @@ class Navigation:
         return measured_at, self._measured, odom.speed / self.odometry_scale, 0.0
 
     def _quiet(self, speed: float) -> bool:
-        return _quiet(self._loop, self.period, self.tolerance, speed)
+        return _quiet(self._loop, self.period, self.tolerance, speed, self._plan.down)
 
     def _reject(self, why: str) -> bool:
         self._rejected += 1
@@ -851,20 +851,22 @@ def open_loop_move(
         commands.append(command)
         speed, step = loop.propagate(speed, command, hold)
         moved += step
-        if target == 0.0 and _quiet(loop, plan.period, tolerance, speed):
+        if target == 0.0 and _quiet(loop, plan.period, tolerance, speed, plan.down):
             commands.append(0.0)
             break
     return commands
 
 
-def _quiet(loop: SpeedLoop, period: float, tolerance: float, speed: float) -> bool:
-    """Is `speed` so slow that commanding 0 now moves the car less than 1 % of tolerance?
+def _quiet(loop: SpeedLoop, period: float, tolerance: float, speed: float, down: float) -> bool:
+    """Is `speed` so slow that commanding 0 now moves the car less than 1 % of tolerance, and
+    within the deceleration limit (`down` [m/s]: the most a period may take off the speed)?
 
     Both what one more period would cover and what a lagging loop rolls on must be tiny;
-    otherwise the control law finishes the stop (exactly, and within the limits).
+    otherwise the control law finishes the stop (exactly, and within the limits: at a high
+    control rate a stop in one period could brake harder than allowed).
     """
     negligible = 0.01 * tolerance
-    if abs(speed) * period > negligible:
+    if abs(speed) * period > negligible or abs(speed) > down:
         return False
     return abs(loop.propagate(speed, 0.0, _FOREVER_S)[1]) <= negligible
 
