@@ -29,7 +29,7 @@ SKIPPED = ("python3 -m venv", "/pip install", "./scripts/test.sh", "f110nav ros 
 #: Stand-ins for what a snippet leaves to its reader, keyed by a line of the snippet: the API
 #: snippet's odometry callback values, and the gym the CSV example logs.
 PRELUDES = {
-    "nav.update_odometry(loc=(x, y)": "x, y, theta, vx, vy, omega, t = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0\n",
+    "nav.update_odometry(loc=(x, y)": "x, y, theta, vx, vy, omega, t, now = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0\n",
     "obs, t = env.reset(), 0.0": """
 from types import SimpleNamespace as NS
 class Env:  # a car that goes exactly the commanded speed, 20 Hz
