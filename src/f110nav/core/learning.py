@@ -274,6 +274,22 @@ class CarLearner:
         if miss > _SURPRISE and self._fit is None:
             self._new = max(self._new, _REFIT_AFTER)
 
+    def misses(self, loop: SpeedLoop, horizons: int = 4) -> float:
+        """How badly `loop` (at the learned dead time) predicted the speed over the newest
+        `horizons` horizons: their mean squared miss in noise units (> _SURPRISE: badly)."""
+        rows = list(self._data)[-horizons:]
+        if not rows:
+            return 0.0
+        total = 0.0
+        for t0, v0, t1, dv, _, _ in rows:
+            _, v_pred = predict(
+                position=0.0, speed=v0, measured_at=t0 - self.offset, until=t1 - self.offset,
+                history=self._history, loop=loop,
+            )  # fmt: skip
+            speed = v0 + dv
+            total += (v_pred - speed) ** 2 / (2.0 * self.noise.speed_var(speed) + (0.03 * dv) ** 2)
+        return total / len(rows)
+
     def shift(self, offset: float) -> None:
         """Move the position coordinate by `offset` [m] (a new goal's arc)."""
         self._recent = deque((t, s + offset, v) for t, s, v in self._recent)
@@ -332,7 +348,7 @@ class CarLearner:
             for kind in _kinds(centre):
                 kind[0] = offset
                 grid.append(kind)
-            for ratio in (0.5, 2.0):  # braking twice as fast, or as slow, as speeding up
+            for ratio in (0.25, 0.5, 2.0, 4.0, 8.0):  # braking faster or slower than speeding up
                 p = centre.copy()
                 p[0] = offset
                 p[2] += math.log(ratio)

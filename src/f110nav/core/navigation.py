@@ -47,6 +47,9 @@ _OUTVOTE = 3
 #: data by this much (mean squared normalized horizon error); at rest, whenever it is clearly
 #: better. A drive on a model that is nearly right loses less to a switch than it gains.
 _SWITCH_MOVING = 50.0
+#: ... and mid-braking a model in use that misses the newest horizons by this much (squared,
+#: in noise units) is replaced by one that explains them.
+_SURPRISE_MISS = 16.0
 #: Share of the tolerance within which a stop commanded now counts as arriving: the last
 #: fraction of a millimetre is not worth a creep of two periods (a car that integrates its
 #: speed differently from the model, the UT AUTOmata simulator's end-of-step, falls that short).
@@ -580,12 +583,15 @@ class Navigation:
         if self._status.phase in _DRIVING and learner.model().score_told < _SWITCH_MOVING:
             return False  # a told model this close is not worth changing under a drive: at rest
         if self._status.phase == Phase.BRAKE:
-            # Mid-braking only a model that needs more room to stop than the one in use: the
-            # plan it replaces was braking too late.
+            # Mid-braking only a model that needs more room to stop than the one in use (the
+            # plan it replaces was braking too late), or one that explains this braking where
+            # the one in use misses it by far (a loop that brakes far slower than it thinks).
             speed = self._status.predicted_speed
             room = StepPlan.build(self.limits, loop, self.period).braking_displacement(speed)
             if abs(room) <= 1.02 * abs(self._plan.braking_displacement(speed)):
-                return False
+                miss = learner.misses(self._loop)
+                if miss <= _SURPRISE_MISS or learner.misses(loop) > 0.25 * miss:
+                    return False
         self._offset = offset
         if loop is not self._loop:
             self._loop = loop
