@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Mutation testing (mutmut 3) of the core: do the tests catch what they claim to?
+#
+#   scripts/mutation.sh                              # every file issue 11 names (hours on 2 cores)
+#   scripts/mutation.sh src/f110nav/core/prediction.py   # one file
+#
+# mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
+# its own (.venv-mutation) where f110nav itself is not installed, on a copy of the tree (the
+# working tree is never touched). Prints killed / survived / untested per file.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+FILES=("$@")
+if [ ${#FILES[@]} -eq 0 ]; then
+  FILES=(src/f110nav/core/prediction.py src/f110nav/core/control_law.py src/f110nav/core/speed_loop.py
+         src/f110nav/core/navigation.py src/f110nav/core/learning.py src/f110nav/core/estimator.py)
+fi
+VENV=$ROOT/.venv-mutation
+if [ ! -x "$VENV/bin/mutmut" ]; then
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install --quiet numpy typer rich pytest hypothesis matplotlib 'mutmut>=3,<4'
+fi
+WORK=$(mktemp -d /tmp/f110nav-mutation.XXXXXX)
+trap 'rm -rf "$WORK"' EXIT
+echo "| file | mutants | killed | survived | no test reaches it | timeout | killed of tested |"
+echo "|---|---|---|---|---|---|---|"
+for file in "${FILES[@]}"; do
+  rm -rf "$WORK/tree" && mkdir -p "$WORK/tree"
+  git ls-files -z | xargs -0 -I{} cp --parents {} "$WORK/tree/"
+  cat >> "$WORK/tree/pyproject.toml" <<TOML
+
+[tool.mutmut]
+source_paths = ["$file"]
+pytest_add_cli_args_test_selection = ["tests/core/", "tests/sim/", "tests/test_acceptance.py"]
+also_copy = ["src/", "tests/"]
+TOML
+  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "$(nproc)" >/dev/null 2>&1 || true)
+  counts=$(cd "$WORK/tree" && "$VENV/bin/mutmut" results --all true 2>/dev/null | awk -F': ' '{print $NF}' | sort | uniq -c)
+  get() { echo "$counts" | awk -v k="$1" '$2 == k {print $1}' | head -1; }
+  killed=$(get killed); survived=$(get survived); untested=$(get "no"); timeout=$(get timeout)
+  killed=${killed:-0}; survived=${survived:-0}; untested=${untested:-0}; timeout=${timeout:-0}
+  total=$((killed + survived + untested + timeout))
+  tested=$((killed + survived + timeout))
+  share=$(python3 -c "print(f'{100 * ($killed + $timeout) / max($tested, 1):.0f} %')")
+  echo "| ${file#src/f110nav/} | $total | $killed | $survived | $untested | $timeout | $share |"
+done
