@@ -81,9 +81,9 @@ def test_clear_forgets_everything() -> None:
 def test_predict_takes_a_command_from_its_effect_time_and_not_before(loop: SpeedLoop) -> None:
     history = CommandHistory(horizon=10.0)
     history.record(1.0, 1.0)
-    kwargs = {"position": 0.0, "speed": 0.0, "measured_at": 0.0, "history": history, "loop": loop}
-    assert predict(until=1.0, **kwargs) == (0.0, 0.0)  # acting at `until` itself: after it
-    s, v = predict(until=3.0, **kwargs)
+    # A command acting at `until` itself acts after it.
+    assert predict(position=0.0, speed=0.0, measured_at=0.0, until=1.0, history=history, loop=loop) == (0.0, 0.0)
+    s, v = predict(position=0.0, speed=0.0, measured_at=0.0, until=3.0, history=history, loop=loop)
     if isinstance(loop, Ideal):
         assert (s, v) == pytest.approx((2.0, 1.0))
     else:  # 0.25 s to reach 1 m/s at 4 m/s^2: 0.125 m on the way
