@@ -105,7 +105,7 @@ def test_the_simulated_time_bound_is_the_run_drive_time_limit() -> None:
     limits = MotionLimits(0.5, 1.0, 1.0)
     work = checks.drive_work(100.0, limits, car, 20.0)
     assert work.optimal_time_s == pytest.approx(200.5)
-    assert work.sim_time_s == pytest.approx(0.5 + 0.05 + 0.005 + 0.05 + 2 * 200.5 + 5.0)
+    assert work.sim_time_s == pytest.approx(12 * 0.05 + 2 * 200.5 + 5.0)  # 12 warm-up periods: 0.555 s rounded up
     with pytest.raises(checks.Refused, match=r"would simulate up to 406\.6 s"):
         checks.check_work("drive", work, max_sim_time=400.0, max_output_gb=1.0, recording=False)
     checks.check_work("drive", work, max_sim_time=410.0, max_output_gb=1.0, recording=True)

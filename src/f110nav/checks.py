@@ -18,7 +18,7 @@ from urllib.parse import urlsplit
 from f110nav.core.limits import MotionLimits
 from f110nav.core.profile import optimal_time
 from f110nav.sim.car import CarModel
-from f110nav.sim.closed_loop import LIMIT_SLACK
+from f110nav.sim.closed_loop import LIMIT_SLACK, drive_time_limit, warmup_ticks
 
 #: Work bounds: a run that would simulate longer, or record more, is refused (override per run).
 MAX_SIM_TIME_S = 3600.0
@@ -233,10 +233,10 @@ class Work:
 
 
 def drive_work(distance: float, limits: MotionLimits, car: CarModel, control_rate: float) -> Work:
-    """`run_drive`'s longest run: warm-up, then the time limit 2 T* + dead time + 5 s."""
+    """`run_drive`'s longest run: its warm-up, then its time limit (2 T* + dead time + 5 s)."""
     t_star = optimal_time(distance, limits)
-    warmup = 0.5 + car.latency.sensor + 2.0 / car.odom_rate + car.step + 1.0 / control_rate
-    seconds = warmup + 2.0 * t_star + car.latency.total + 5.0
+    period = 1.0 / control_rate
+    seconds = warmup_ticks(0.5, car, period) * period + drive_time_limit(t_star, car)
     return Work(seconds, t_star, recording_bytes(seconds, control_rate, car.odom_rate))
 
 

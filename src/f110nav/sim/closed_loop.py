@@ -156,6 +156,18 @@ def run_drive(
     )[0]
 
 
+def drive_time_limit(t_star: float, car: CarModel) -> float:
+    """How long [s] a goal may take before the drive counts as not done: twice the optimum,
+    the car's dead time and 5 s to settle (a correction from rest)."""
+    return 2.0 * t_star + car.latency.total + 5.0
+
+
+def warmup_ticks(warmup: float, car: CarModel, period: float) -> int:
+    """Control periods run before the first goal: `warmup` [s] plus what the first odometry
+    needs to arrive."""
+    return math.ceil((max(warmup, 0.0) + car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
+
+
 def run_goals(
     controller: Controller,
     car: CarModel,
@@ -177,13 +189,13 @@ def run_goals(
     check_command_timeout(control_rate, car)
     period = 1.0 / control_rate
     quantum = require_range("call_quantum", call_quantum, low=0.0, high=period, unit="s")
-    warmup_ticks = math.ceil((max(warmup, 0.0) + car.latency.sensor + 2.0 / car.odom_rate + car.step) / period)
-    sim = CarSimulator(car, seed=seed, start_time=-warmup_ticks * period)
+    ticks = warmup_ticks(warmup, car, period)
+    sim = CarSimulator(car, seed=seed, start_time=-ticks * period)
     results: list[DriveResult] = []
-    k = -warmup_ticks
+    k = -ticks
     for index, (distance, curvature) in enumerate(goals):
         t_star = optimal_time(distance, limits)
-        limit = max_time if max_time is not None else 2.0 * t_star + car.latency.total + 5.0
+        limit = max_time if max_time is not None else drive_time_limit(t_star, car)
         trace = ControlTrace()
         done_at: float | None = None
         start: float | None = None
