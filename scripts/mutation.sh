@@ -5,8 +5,8 @@
 #   scripts/mutation.sh src/f110nav/core/prediction.py   # one file
 #
 # mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
-# its own (.venv-mutation) where f110nav itself is not installed, on a copy of the tree (the
-# working tree is never touched). Prints killed / survived / untested per file.
+# its own (.venv-mutation) where f110nav itself is not installed, on a copy of the committed
+# tree (the working tree is never touched). Prints killed / survived / untested per file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -18,7 +18,7 @@ fi
 VENV=$ROOT/.venv-mutation
 if [ ! -x "$VENV/bin/mutmut" ]; then
   python3 -m venv "$VENV"
-  "$VENV/bin/pip" install --quiet numpy typer rich pytest hypothesis matplotlib 'mutmut>=3,<4'
+  "$VENV/bin/pip" install --quiet numpy typer rich pytest hypothesis matplotlib 'mutmut>=3,<4' 2>/dev/null
 fi
 WORK=$(mktemp -d /tmp/f110nav-mutation.XXXXXX)
 trap 'rm -rf "$WORK"' EXIT
@@ -26,7 +26,7 @@ echo "| file | mutants | killed | survived | no test reaches it | timeout | kill
 echo "|---|---|---|---|---|---|---|"
 for file in "${FILES[@]}"; do
   rm -rf "$WORK/tree" && mkdir -p "$WORK/tree"
-  git ls-files -z | xargs -0 -I{} cp --parents {} "$WORK/tree/"
+  git archive HEAD | tar -x -C "$WORK/tree"  # the committed tree
   cat >> "$WORK/tree/pyproject.toml" <<TOML
 
 [tool.mutmut]
