@@ -1055,6 +1055,12 @@ def ros_nav(
     learned: Annotated[
         Path | None, typer.Option(help="On exit, write what was learned of the car as a car profile (.toml).")
     ] = None,
+    network: Annotated[
+        bool,
+        typer.Option(
+            "--network", help="A real car: DDS on every interface, discovery SUBNET (README: Network exposure)."
+        ),
+    ] = False,
 ) -> None:
     """The navigation node (ROS arguments go after --ros-args, e.g. --ros-args -p wheelbase:=0.33)."""
     with _checked(car_file=True):
@@ -1099,17 +1105,19 @@ def ros_nav(
         checks.need_interfaces("ros nav")
     from f110nav.ros.nav_node import run_nav_node
 
+    _dds_mode(network)
     try:
-        run_nav_node(
-            settings,
-            goal=None if goal is None else (goal, curvature),
-            car=profile,
-            args=["f110nav", *ctx.args],
-            record=None if record is None else str(record),
-            maneuver=plan,
-            cpu=cpu,
-            learned=None if learned is None else str(learned),
-        )
+        with _dds_startup():
+            run_nav_node(
+                settings,
+                goal=None if goal is None else (goal, curvature),
+                car=profile,
+                args=["f110nav", *ctx.args],
+                record=None if record is None else str(record),
+                maneuver=plan,
+                cpu=cpu,
+                learned=None if learned is None else str(learned),
+            )
     except ConfigError as error:  # a --ros-args -p value the node refuses
         fail(f"parameter {error}")
 
@@ -1139,6 +1147,12 @@ def ros_sim(
     seed: Annotated[int, typer.Option(help="Random seed of the simulated car [0, 2^32 - 1].")] = 0,
     sim_time: Annotated[bool, typer.Option("--sim-time", help="Publish /clock (run nodes with use_sim_time).")] = False,
     wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m], (0, 10].")] = 0.324,
+    network: Annotated[
+        bool,
+        typer.Option(
+            "--network", help="A real car: DDS on every interface, discovery SUBNET (README: Network exposure)."
+        ),
+    ] = False,
 ) -> None:
     """The simulator node: /odom, /sim/true_pose and /tf out; both drive conventions in (ROS arguments
     go after --ros-args)."""
@@ -1150,7 +1164,33 @@ def ros_sim(
         checks.need_interfaces("ros sim")
     from f110nav.ros.sim_node import run_sim_node
 
-    run_sim_node(profile, seed=seed, wheelbase=wheelbase, sim_time=sim_time, args=["f110nav", *ctx.args])
+    _dds_mode(network)
+    with _dds_startup():
+        run_sim_node(profile, seed=seed, wheelbase=wheelbase, sim_time=sim_time, args=["f110nav", *ctx.args])
+
+
+def _dds_mode(network: bool) -> None:
+    """Local mode (loopback only), or with --network DDS on every interface (discovery SUBNET unless
+    ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise, which is kept and noted)."""
+    from f110nav.ros import configure_environment
+
+    preset = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    configure_environment(network=True if network else None)
+    if network and preset and preset != "SUBNET":
+        _warn(f"--network: ROS_AUTOMATIC_DISCOVERY_RANGE={preset} from the environment is kept (discovery: {preset})")
+
+
+@contextmanager
+def _dds_startup() -> Iterator[None]:
+    """rclpy's startup errors (RCLError: e.g. DDS-Security asked for but not built in) as one line."""
+    try:
+        yield
+    except Exception as error:
+        if type(error).__name__ != "RCLError":
+            raise
+        from f110nav.ros import startup_error
+
+        fail(startup_error(error))
 
 
 def _recorder(
