@@ -1193,6 +1193,82 @@ def _dds_startup() -> Iterator[None]:
         fail(startup_error(error))
 
 
+#: Fields the ROS tools name -> the argument or option a user typed.
+_TOOL_OPTION_OF = {"distance": "DISTANCE", "curvature": "--curvature", "timeout": "--timeout", "count": "--count"}
+
+
+def _run_tool(action: Callable[[], int]) -> NoReturn:
+    """Run a `ros goal|status|param` tool: its errors are one line (ToolError: its exit code,
+    usually 1; a bad argument: 2)."""
+    try:
+        from f110nav.ros.tools import ToolError
+    except ImportError as error:  # pragma: no cover - the tools import only f110nav
+        fail(str(error))
+    try:
+        code = action()
+    except ConfigError as error:
+        fail(f"{_TOOL_OPTION_OF.get(error.field, error.field)} must be {error.allowed}, got {error.value!r}")
+    except ToolError as error:
+        err_console.print(f"[red]error:[/red] {error}", highlight=False, soft_wrap=True)
+        raise typer.Exit(code=error.code) from None
+    except ImportError as error:
+        fail(f"{error} (ROS 2 from pip: pip install 'f110nav[ros]', then `f110nav ros build-interfaces`)")
+    raise typer.Exit(code=code)
+
+
+def _print(line: str) -> None:
+    print(line, flush=True)
+
+
+@ros_app.command("goal", context_settings={"ignore_unknown_options": True})
+def ros_goal(
+    distance: Annotated[float, typer.Argument(help="Distance to drive [m] along the arc (negative: backwards).")],
+    curvature: Annotated[float, typer.Option(help="Arc curvature [1/m], + = left.")] = 0.0,
+    topic: Annotated[str, typer.Option(help="Goal topic (f110nav_msgs/DriveGoal).")] = "/nav/goal",
+    status_topic: Annotated[str, typer.Option(help="Status topic, for --wait.")] = "/nav/status",
+    wait: Annotated[bool, typer.Option("--wait", help="Wait until the status reports this goal done.")] = False,
+    timeout: Annotated[
+        float, typer.Option(help="How long to wait for a subscriber, the acknowledgement and (--wait) each status [s].")
+    ] = 10.0,
+) -> None:
+    """Send one goal to the navigation node (delivered: acknowledged by every subscriber), then exit."""
+    from f110nav.ros.tools import send_goal
+
+    _run_tool(
+        lambda: send_goal(
+            distance, curvature, topic=topic, status_topic=status_topic, wait=wait, timeout=timeout, echo=_print
+        )
+    )
+
+
+@ros_app.command("status")
+def ros_status(
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object per change, with every field.")] = False,
+    topic: Annotated[str, typer.Option(help="Status topic (f110nav_msgs/NavStatus).")] = "/nav/status",
+    count: Annotated[int | None, typer.Option(help="End after this many changes.")] = None,
+    timeout: Annotated[float | None, typer.Option(help="End after this many seconds.")] = None,
+) -> None:
+    """Print the navigation node's status, one line per change of phase, done or reason (Ctrl-C ends)."""
+    from f110nav.ros.tools import watch_status
+
+    _run_tool(lambda: watch_status(topic=topic, as_json=as_json, count=count, timeout=timeout, echo=_print))
+
+
+@ros_app.command("param", context_settings={"ignore_unknown_options": True})
+def ros_param(
+    name: Annotated[str, typer.Argument(help="Parameter name, e.g. max_speed.")],
+    value: Annotated[
+        str | None, typer.Argument(help="New value, read as `ros2 param set` reads it (true, 2, 2.5, text).")
+    ] = None,
+    node: Annotated[str, typer.Option(help="The node whose parameter it is.")] = "f110nav_nav",
+    timeout: Annotated[float, typer.Option(help="How long to wait for the node's parameter services [s].")] = 10.0,
+) -> None:
+    """Get a node's parameter, or set it through the node's parameter service (a refusal shows the node's reason)."""
+    from f110nav.ros.tools import parameter
+
+    _run_tool(lambda: parameter(name, value, node=node, timeout=timeout, echo=_print))
+
+
 def _recorder(
     path: Path | None, settings: Callable[[type[DriveSettings]], DriveSettings], *, option: str = "--record"
 ) -> DriveRecorder | None:
