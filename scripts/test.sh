@@ -16,10 +16,15 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 
 # The ROS 2 interface packages (amrl_msgs, ackermann_msgs, tf2_msgs, f110nav_msgs) are built
 # from interfaces/ the first time (cmake + g++, under a minute); later runs find them.
-if ! command -v cmake >/dev/null || ! command -v c++ >/dev/null; then
-  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    apt-get update -qq && apt-get install -y -qq cmake g++ >/dev/null
-  fi
+# The network tests read sockets with ss and ip (iproute2); the security test makes a keystore with
+# openssl. A fresh CI machine may lack them.
+missing=()
+command -v cmake >/dev/null || missing+=(cmake)
+command -v c++ >/dev/null || missing+=(g++)
+{ command -v ss >/dev/null && command -v ip >/dev/null; } || missing+=(iproute2)
+command -v openssl >/dev/null || missing+=(openssl)
+if [ ${#missing[@]} -gt 0 ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  apt-get update -qq && apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 .venv/bin/f110nav ros build-interfaces
 
