@@ -18,28 +18,41 @@ DDS reader, both measured from the odometry's publication. Loss counts odometry 
 answered, after both directions matched and a warm-up. With two or more CPUs the probe runs on
 CPU 0 and the node on CPU 1 (as a car would pin its control node; `--no-pin` to compare).
 
-    python benchmarks/ros_latency.py [--no-pin]
+Every process here runs in f110nav's local mode (DDS on loopback, `configure_environment`);
+`--profile fastdds-default` gives them a profile file of their own with nothing in it instead
+(Fast DDS and rmw_fastrtps defaults), to compare. It waits until the 1-minute load average is
+below `--max-load` (other work on a 2-CPU machine distorts the figures) and prints the load it
+measured under.
+
+    python benchmarks/ros_latency.py [--quick] [--runs N] [--no-pin] [--profile loopback|fastdds-default]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from f110nav.ros import configure_environment
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # never leave loopback
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
-import numpy as np
-
-RATES = ((40.0, 1200), (1000.0, 6000))  # odometry rate [Hz], messages measured (whole goal periods)
+FULL = ((40.0, 1200), (1000.0, 6000))  # odometry rate [Hz], messages measured (whole goal periods)
+QUICK = ((40.0, 240), (1000.0, 2000))
 GOAL_PERIOD = 2.0  # s between goals
 CPUS = sorted(os.sched_getaffinity(0))
-PIN = len(CPUS) >= 2 and "--no-pin" not in sys.argv
+PIN = len(CPUS) >= 2  # (--no-pin: False)
+EMPTY_PROFILE = '<?xml version="1.0"?>\n<dds xmlns="http://www.eprosima.com"><profiles/></dds>\n'
 
 
 def echo_node() -> None:
@@ -198,14 +211,14 @@ NODES = {
 }
 
 
-def measure(car: Car, name: str) -> list[tuple[Any, ...]]:
+def measure(car: Car, name: str, rates: tuple[tuple[float, int], ...]) -> list[tuple[Any, ...]]:
     process = start(NODES[name])
     rows = []
     try:
         car.wait_matched()
         car.reset()
         car.drive(40.0, 80)  # warm-up: both directions matched, node imported and running
-        for rate, count in RATES:
+        for rate, count in rates:
             run = car.drive(rate, count)
             pairs = [(run.answered[k][0] - s, run.answered[k][1] - s) for k, s in run.sent.items() if k in run.answered]
             ms = np.array(pairs, dtype=float).reshape(-1, 2) / 1e6
@@ -221,16 +234,22 @@ def measure(car: Car, name: str) -> list[tuple[Any, ...]]:
     return rows
 
 
-def main() -> None:
-    if PIN:
-        os.sched_setaffinity(0, {CPUS[0]})
-    car = Car()
-    try:
-        rows = [row for name in NODES for row in measure(car, name)]
-    finally:
-        car.close()
+def load() -> float:
+    """The 1-minute load average."""
+    return os.getloadavg()[0]
+
+
+def wait_for_quiet(max_load: float, patience: float) -> float:
+    """Wait (up to `patience` s) until the 1-minute load average is below `max_load`; the load then."""
+    deadline = time.monotonic() + patience
+    while (now := load()) >= max_load and time.monotonic() < deadline:
+        print(f"load average {now:.2f} >= {max_load:g}: waiting for other work to finish", flush=True)
+        time.sleep(15.0)
+    return load()
+
+
+def table(rows: list[tuple[Any, ...]]) -> None:
     floor = {rate: p50 for name, rate, _, _, _, p50, *_ in rows if name == "echo"}
-    print(f"CPU pinning: {'probe on one CPU, node on another' if PIN else 'none'}")
     print("| node | odometry rate | messages | sent p50 [ms] | sent p99 [ms] | received p50 [ms] | received p99 [ms] "
           "| received max [ms] | received p50 / echo | lost | max stop error [mm] |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -239,8 +258,84 @@ def main() -> None:
               f"| {r50 / floor[rate]:.2f} | {lost} | {'-' if stop != stop else f'{stop:.2f}'} |")  # fmt: skip
 
 
-if __name__ == "__main__":
-    if "--echo-node" in sys.argv:
+def ranges(runs: list[list[tuple[Any, ...]]]) -> None:
+    """Each figure as the range over the runs (no best run)."""
+    print(f"\nRange over {len(runs)} runs:\n")
+    print("| node | odometry rate | received p50 [ms] | received p99 [ms] | received max [ms] | lost |")
+    print("|---|---|---|---|---|---|")
+    for i, (name, rate, *_rest) in enumerate(runs[0]):
+        column = np.array([[run[i][5], run[i][6], run[i][7], run[i][8]] for run in runs], dtype=float)
+        low, high = column.min(axis=0), column.max(axis=0)
+        cells = [f"{lo:.2f}-{hi:.2f}" for lo, hi in zip(low[:3], high[:3], strict=True)]
+        print(f"| {name} | {rate:g} Hz | {' | '.join(cells)} | {low[3]:.0f}-{high[3]:.0f} |")
+
+
+def parse() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="benchmarks/ros_latency.py",
+        description="Odometry-in to command-out latency of `f110nav ros nav` over DDS on loopback, against a "
+        "do-nothing rclpy echo node: percentiles from DDS timestamps, messages lost, stop errors.",
+    )
+    parser.add_argument(
+        "--quick", action="store_true",
+        help="a short check (under 30 s): 240 messages at 40 Hz and 2000 at 1 kHz, the echo node and the "
+        "EventsExecutor node only; the full run measures 1200 and 6000, and the SingleThreadedExecutor too",
+    )  # fmt: skip
+    parser.add_argument("--runs", type=int, default=1, help="repeat N times and print each figure's range")
+    parser.add_argument("--no-pin", action="store_true", help="do not pin the probe and the node to CPUs 0 and 1")
+    parser.add_argument(
+        "--profile", choices=("loopback", "fastdds-default"), default="loopback",
+        help="loopback: f110nav's local mode (the default); fastdds-default: a profile file with nothing in it",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-load", type=float, default=1.5, help="wait until the 1-minute load average is below this (default 1.5)"
+    )
+    parser.add_argument("--patience", type=float, default=600.0, help="wait at most this long for it [s]")
+    parser.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)  # internal: the echo process
+    options = parser.parse_args()
+    if options.runs < 1:
+        parser.error(f"--runs must be an integer >= 1, got {options.runs}")
+    return options
+
+
+def main() -> None:
+    global PIN
+    options = parse()
+    if options.echo_node:
         echo_node()
-    else:
-        main()
+        return
+    PIN = PIN and not options.no_pin
+    rates = QUICK if options.quick else FULL
+    names = ["echo", "f110nav ros nav"] if options.quick else list(NODES)
+    with tempfile.TemporaryDirectory(prefix="f110nav-latency-") as folder:
+        if options.profile == "fastdds-default":
+            empty = Path(folder) / "empty.xml"
+            empty.write_text(EMPTY_PROFILE, encoding="utf-8")
+            os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(empty)
+        configure_environment()  # the probe and every node it starts: local mode
+        before = wait_for_quiet(options.max_load, options.patience)
+        if PIN:
+            os.sched_setaffinity(0, {CPUS[0]})
+        began = time.perf_counter()
+        car = Car()
+        runs = []
+        try:
+            for _ in range(options.runs):
+                runs.append([row for name in names for row in measure(car, name, rates)])
+        finally:
+            car.close()
+        after = load()
+    mode = "quick" if options.quick else "full"
+    print(f"CPU pinning: {'probe on one CPU, node on another' if PIN else 'none'}; profile: {options.profile}; "
+          f"{mode}; 1-minute load average {before:.2f} before, {after:.2f} after; "
+          f"{time.perf_counter() - began:.0f} s")  # fmt: skip
+    for i, rows in enumerate(runs, 1):
+        if len(runs) > 1:
+            print(f"\nRun {i}:\n")
+        table(rows)
+    if len(runs) > 1:
+        ranges(runs)
+
+
+if __name__ == "__main__":
+    main()
