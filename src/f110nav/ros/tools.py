@@ -122,6 +122,8 @@ class Session:
     def close(self) -> None:
         import rclpy
 
+        if getattr(self, "executor", None) is not None:
+            self.executor.shutdown()
         if self.node is not None:
             self.node.destroy_node()
             self.node = None
@@ -271,33 +273,46 @@ def send_goal(
     require_range("timeout", timeout, low=0.0, low_open=True, unit="s")
     msgs = _interfaces()
     goal, kappa = float(distance), float(curvature)
-    with session("goal") as s:
-        statuses: list[Any] = []
-        status_sub = s.node.create_subscription(msgs.NavStatus, status_topic, statuses.append, _reliable(100))
-        publisher = s.node.create_publisher(msgs.DriveGoal, topic, _reliable(10))
-        if not s.spin_until(lambda: publisher.get_subscription_count() >= 1, timeout):
-            raise ToolError(
-                f"no subscriber on {topic} within {timeout:g} s: is `f110nav ros nav` running"
-                f" (ROS_DOMAIN_ID={domain()})?"
-            )
-        receivers = _receiving_nodes(s, topic)
-        _check_curvature(s, receivers, goal, kappa)
-        if wait and not s.spin_until(lambda: status_sub.get_publisher_count() >= 1, timeout):
-            raise ToolError(f"no status on {status_topic} within {timeout:g} s (needed for --wait)")
-        from rclpy.duration import Duration
-
-        publisher.publish(msgs.DriveGoal(distance=goal, curvature=kappa))
-        sent = time.monotonic()
-        if not publisher.wait_for_all_acked(Duration(seconds=timeout)):
-            raise ToolError(f"goal published on {topic} but not acknowledged by its subscriber within {timeout:g} s")
-        to = ", ".join(receivers) if receivers else "its subscriber"
-        echo(f"goal {goal:+.3f} m, curvature {kappa:+.3f} 1/m delivered on {topic} (to {to})")
-        if not wait:
-            return 0
-        try:
+    stage = "no goal sent"
+    try:
+        with session("goal") as s:
+            statuses: list[Any] = []
+            status_sub = s.node.create_subscription(msgs.NavStatus, status_topic, statuses.append, _reliable(100))
+            publisher = s.node.create_publisher(msgs.DriveGoal, topic, _reliable(10))
+            if not s.spin_until(lambda: publisher.get_subscription_count() >= 1, timeout):
+                raise ToolError(
+                    f"no subscriber on {topic} within {timeout:g} s: is `f110nav ros nav` running"
+                    f" (ROS_DOMAIN_ID={domain()})?"
+                )
+            receivers = _receiving_nodes(s, topic)
+            _check_curvature(s, receivers, goal, kappa)
+            if wait and not s.spin_until(lambda: status_sub.get_publisher_count() >= 1, timeout):
+                raise ToolError(f"no status on {status_topic} within {timeout:g} s (needed for --wait)")
+            publisher.publish(msgs.DriveGoal(distance=goal, curvature=kappa))
+            sent, stage = time.monotonic(), "the goal was sent, not yet acknowledged"
+            if not _acknowledged(s, publisher, timeout):
+                raise ToolError(f"goal published on {topic} but not acknowledged within {timeout:g} s")
+            to = ", ".join(receivers) if receivers else "its subscriber"
+            echo(f"goal {goal:+.3f} m, curvature {kappa:+.3f} 1/m delivered on {topic} (to {to})")
+            if not wait:
+                return 0
+            stage = "the node still drives to the goal"
             return _wait_done(s, statuses, goal, kappa, sent, status_topic, timeout, echo)
-        except StopSignalError as stop:
-            raise ToolError(f"interrupted by {stop}: the node still drives to the goal", 128 + stop.signum) from None
+    except StopSignalError as stop:
+        raise ToolError(f"interrupted by {stop}: {stage}", 128 + stop.signum) from None
+
+
+def _acknowledged(s: Session, publisher: Any, timeout: float) -> bool:
+    """Whether every matched subscriber acknowledged what `publisher` sent, within `timeout` [s]
+    (waited in short slices, so a signal is noticed)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if publisher.wait_for_all_acked(Duration(nanoseconds=100_000_000)):
+            return True
+        s.check()
+    return False
 
 
 def _receiving_nodes(s: Session, topic: str) -> list[str]:
