@@ -291,6 +291,10 @@ def parse() -> argparse.Namespace:
         "--max-load", type=float, default=1.5, help="wait until the 1-minute load average is below this (default 1.5)"
     )
     parser.add_argument("--patience", type=float, default=600.0, help="wait at most this long for it [s]")
+    parser.add_argument(
+        "--nav-param", action="append", default=[], metavar="NAME:=VALUE",
+        help="one more ROS parameter for the nodes under test (repeatable), e.g. adapt:=false",
+    )  # fmt: skip
     parser.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)  # internal: the echo process
     options = parser.parse_args()
     if options.runs < 1:
@@ -305,6 +309,9 @@ def main() -> None:
         echo_node()
         return
     PIN = PIN and not options.no_pin
+    for name in NODES:
+        if name != "echo":
+            NODES[name] += [arg for param in options.nav_param for arg in ("-p", param)]
     rates = QUICK if options.quick else FULL
     names = ["echo", "f110nav ros nav"] if options.quick else list(NODES)
     with tempfile.TemporaryDirectory(prefix="f110nav-latency-") as folder:
@@ -326,7 +333,8 @@ def main() -> None:
             car.close()
         after = load()
     mode = "quick" if options.quick else "full"
-    print(f"CPU pinning: {'probe on one CPU, node on another' if PIN else 'none'}; profile: {options.profile}; "
+    extra = f"; nodes with {' '.join(options.nav_param)}" if options.nav_param else ""
+    print(f"CPU pinning: {'probe on one CPU, node on another' if PIN else 'none'}; profile: {options.profile}{extra}; "
           f"{mode}; 1-minute load average {before:.2f} before, {after:.2f} after; "
           f"{time.perf_counter() - began:.0f} s")  # fmt: skip
     for i, rows in enumerate(runs, 1):
