@@ -7,7 +7,9 @@ What is not run here, and why (the only exceptions):
   rest of the line, `f110nav drive 2 --max-speed 1`, runs);
 - `./scripts/test.sh`: the suite this test is part of;
 - `f110nav ros sim` and `f110nav ros nav --goal 2 --max-speed 1`, two terminals with DDS: the same
-  two nodes drive 2 m in tests/ros/test_ros_graph.py (test_drives_two_metres_over_dds_and_stops_within_2_mm).
+  two nodes drive 2 m in tests/ros/test_ros_graph.py (test_drives_two_metres_over_dds_and_stops_within_2_mm);
+- `f110nav ros goal 2 --wait`, the third terminal of the tools' recipe: tests/ros/test_tools.py runs
+  `ros sim`, `ros nav` and `ros goal ... --wait` so (test_goal_wait_drives_the_car_and_status_prints_each_change_once).
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 BIN = Path(sys.executable).parent
-SKIPPED = ("python3 -m venv", "/pip install", "./scripts/test.sh", "f110nav ros sim", "f110nav ros nav")
+SKIPPED = (
+    "python3 -m venv", "/pip install", "./scripts/test.sh", "f110nav ros sim", "f110nav ros nav", "f110nav ros goal",
+)  # fmt: skip
 
 #: Stand-ins for what a snippet leaves to its reader, keyed by a line of the snippet: the API
 #: snippet's odometry callback values, and the gym the CSV example logs.

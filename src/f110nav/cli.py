@@ -1197,22 +1197,25 @@ def _dds_startup() -> Iterator[None]:
 _TOOL_OPTION_OF = {"distance": "DISTANCE", "curvature": "--curvature", "timeout": "--timeout", "count": "--count"}
 
 
-def _run_tool(action: Callable[[], int]) -> NoReturn:
-    """Run a `ros goal|status|param` tool: its errors are one line (ToolError: its exit code,
-    usually 1; a bad argument: 2)."""
+def _run_tool(what: str, check: Callable[[], None], action: Callable[[], int]) -> NoReturn:
+    """Run a `ros goal|status|param` tool: `check` its arguments (nothing started yet), then that
+    ROS 2 and the interfaces import, then `action`. Errors are one line: a bad argument or a
+    missing extra exit 2, what the graph did not do (ToolError) its code, usually 1."""
+    from f110nav.ros.tools import ToolError
+
     try:
-        from f110nav.ros.tools import ToolError
-    except ImportError as error:  # pragma: no cover - the tools import only f110nav
-        fail(str(error))
-    try:
-        code = action()
+        check()
     except ConfigError as error:
         fail(f"{_TOOL_OPTION_OF.get(error.field, error.field)} must be {error.allowed}, got {error.value!r}")
+    with _checked():
+        checks.need_interfaces(what)
+    try:
+        code = action()
+    except ConfigError as error:  # checked against the graph: a limit of the receiving node
+        fail(f"{_TOOL_OPTION_OF.get(error.field, error.field)} must be {error.allowed}, got {error.value!r}")
     except ToolError as error:
-        err_console.print(f"[red]error:[/red] {error}", highlight=False, soft_wrap=True)
+        err_console.print(f"[red]error:[/red] {escape(str(error))}", highlight=False, soft_wrap=True)
         raise typer.Exit(code=error.code) from None
-    except ImportError as error:
-        fail(f"{error} (ROS 2 from pip: pip install 'f110nav[ros]', then `f110nav ros build-interfaces`)")
     raise typer.Exit(code=code)
 
 
@@ -1220,7 +1223,7 @@ def _print(line: str) -> None:
     print(line, flush=True)
 
 
-@ros_app.command("goal", context_settings={"ignore_unknown_options": True})
+@ros_app.command("goal", cls=_Command, context_settings={"ignore_unknown_options": True})
 def ros_goal(
     distance: Annotated[float, typer.Argument(help="Distance to drive [m] along the arc (negative: backwards).")],
     curvature: Annotated[float, typer.Option(help="Arc curvature [1/m], + = left.")] = 0.0,
@@ -1232,16 +1235,18 @@ def ros_goal(
     ] = 10.0,
 ) -> None:
     """Send one goal to the navigation node (delivered: acknowledged by every subscriber), then exit."""
-    from f110nav.ros.tools import send_goal
+    from f110nav.ros.tools import check_goal, send_goal
 
     _run_tool(
+        "ros goal",
+        lambda: check_goal(distance, curvature, timeout),
         lambda: send_goal(
             distance, curvature, topic=topic, status_topic=status_topic, wait=wait, timeout=timeout, echo=_print
-        )
+        ),
     )
 
 
-@ros_app.command("status")
+@ros_app.command("status", cls=_Command)
 def ros_status(
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object per change, with every field.")] = False,
     topic: Annotated[str, typer.Option(help="Status topic (f110nav_msgs/NavStatus).")] = "/nav/status",
@@ -1249,12 +1254,16 @@ def ros_status(
     timeout: Annotated[float | None, typer.Option(help="End after this many seconds.")] = None,
 ) -> None:
     """Print the navigation node's status, one line per change of phase, done or reason (Ctrl-C ends)."""
-    from f110nav.ros.tools import watch_status
+    from f110nav.ros.tools import check_watch, watch_status
 
-    _run_tool(lambda: watch_status(topic=topic, as_json=as_json, count=count, timeout=timeout, echo=_print))
+    _run_tool(
+        "ros status",
+        lambda: check_watch(count, timeout),
+        lambda: watch_status(topic=topic, as_json=as_json, count=count, timeout=timeout, echo=_print),
+    )
 
 
-@ros_app.command("param", context_settings={"ignore_unknown_options": True})
+@ros_app.command("param", cls=_Command, context_settings={"ignore_unknown_options": True})
 def ros_param(
     name: Annotated[str, typer.Argument(help="Parameter name, e.g. max_speed.")],
     value: Annotated[
@@ -1264,9 +1273,13 @@ def ros_param(
     timeout: Annotated[float, typer.Option(help="How long to wait for the node's parameter services [s].")] = 10.0,
 ) -> None:
     """Get a node's parameter, or set it through the node's parameter service (a refusal shows the node's reason)."""
-    from f110nav.ros.tools import parameter
+    from f110nav.ros.tools import check_timeout, parameter
 
-    _run_tool(lambda: parameter(name, value, node=node, timeout=timeout, echo=_print))
+    _run_tool(
+        "ros param",
+        lambda: check_timeout(timeout),
+        lambda: parameter(name, value, node=node, timeout=timeout, echo=_print),
+    )
 
 
 def _recorder(

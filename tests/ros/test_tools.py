@@ -210,9 +210,12 @@ def test_bad_arguments_are_one_line_before_any_dds() -> None:
         (("goal", "1", "--timeout", "0"), "--timeout must be a finite number in (0, inf) s, got 0.0"),
         (("status", "--count", "0"), "--count must be an integer >= 1, got 0"),
         (("status", "--timeout", "-1"), "--timeout must be a finite number in (0, inf) s, got -1.0"),
+        (("param", "max_speed", "--tmeout", "3"), "f110nav ros param: no such option --tmeout: did you mean --timeout?"),  # noqa: E501
     ]:
+        began = time.monotonic()
         result = tool(*args)
         assert (result.returncode, result.stdout, result.stderr) == (2, "", f"error: {message}\n"), args
+        assert time.monotonic() - began < 2.0, args  # issue 14's bound on a refusal
 
 
 def test_status_with_no_node_ends_after_its_timeout_and_ctrl_c_is_clean() -> None:

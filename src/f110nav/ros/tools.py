@@ -199,6 +199,18 @@ def change_key(msg: Any) -> tuple[str, bool, str]:
     return (msg.phase, bool(msg.done), _NUMBER.sub("#", msg.reason))
 
 
+def check_watch(count: int | None, timeout: float | None) -> None:
+    """`watch_status`'s arguments: a count >= 1, a timeout > 0 (either may be None)."""
+    if count is not None and (isinstance(count, bool) or count < 1):
+        raise ConfigError("count", "an integer >= 1", count)
+    if timeout is not None:
+        check_timeout(timeout)
+
+
+def check_timeout(timeout: float) -> None:
+    require_range("timeout", timeout, low=0.0, low_open=True, unit="s")
+
+
 def watch_status(
     *,
     topic: str = "/nav/status",
@@ -210,10 +222,7 @@ def watch_status(
     """Print one line per status change (phase, done or reason), or with `as_json` one JSON object
     per change with every field. Ends after `count` changes, after `timeout` seconds, or on
     SIGINT/SIGTERM (exit code 0); ToolError if no status at all arrived within `timeout`."""
-    if count is not None and (isinstance(count, bool) or count < 1):
-        raise ConfigError("count", "an integer >= 1", count)
-    if timeout is not None:
-        require_range("timeout", timeout, low=0.0, low_open=True, unit="s")
+    check_watch(count, timeout)
     msgs = _interfaces()
     received: list[Any] = []
     printed, seen, last = 0, 0, None
@@ -250,9 +259,11 @@ def watch_status(
 # goal
 
 
-def check_goal(distance: float, curvature: float) -> None:
-    """What can be checked before asking the node: a finite distance in range, a finite curvature."""
+def check_goal(distance: float, curvature: float, timeout: float = 10.0) -> None:
+    """What can be checked before asking the node: a finite distance in range, a finite curvature,
+    a timeout > 0."""
     validate_goal(distance, curvature, MotionLimits(1.0, 1.0, 1.0))
+    check_timeout(timeout)
 
 
 def send_goal(
@@ -269,8 +280,7 @@ def send_goal(
     acknowledged it (reliable QoS). The curvature is checked against the receiving node's
     `max_curvature` parameter when it has one. `wait`: then wait until the status reports this
     goal done and print that status line. Exit code 0; ToolError or ConfigError otherwise."""
-    check_goal(distance, curvature)
-    require_range("timeout", timeout, low=0.0, low_open=True, unit="s")
+    check_goal(distance, curvature, timeout)
     msgs = _interfaces()
     goal, kappa = float(distance), float(curvature)
     stage = "no goal sent"
@@ -436,7 +446,7 @@ def parameter(
     services. A set prints `name = new (was old)`; a refusal is a ToolError with the node's
     reason. An integer for a double parameter is sent as a double (`ros2 param set` would send
     an integer, which the node refuses as the wrong type)."""
-    require_range("timeout", timeout, low=0.0, low_open=True, unit="s")
+    check_timeout(timeout)
     if not name:
         raise ConfigError("NAME", "a parameter name", name)
     fqn = node if node.startswith("/") else f"/{node}"
