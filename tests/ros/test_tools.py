@@ -210,7 +210,10 @@ def test_bad_arguments_are_one_line_before_any_dds() -> None:
         (("goal", "1", "--timeout", "0"), "--timeout must be a finite number in (0, inf) s, got 0.0"),
         (("status", "--count", "0"), "--count must be an integer >= 1, got 0"),
         (("status", "--timeout", "-1"), "--timeout must be a finite number in (0, inf) s, got -1.0"),
-        (("param", "max_speed", "--tmeout", "3"), "f110nav ros param: no such option --tmeout: did you mean --timeout?"),  # noqa: E501
+        (
+            ("param", "max_speed", "--tmeout", "3"),
+            "f110nav ros param: no such option --tmeout: did you mean --timeout?",
+        ),
     ]:
         began = time.monotonic()
         result = tool(*args)
