@@ -167,6 +167,14 @@ def drive(
     record: Annotated[
         Path | None, typer.Option(help="Record the drive as a ROS 2 MCAP file (needs the `logs` extra).")
     ] = None,
+    view: Annotated[
+        bool,
+        typer.Option(
+            "--view",
+            help="Show the drive live in the browser (http://127.0.0.1:8110/, needs the `view` extra): in real "
+            "time, once the page connects; it stays on screen until Ctrl-C.",
+        ),
+    ] = False,
 ) -> None:
     """Drive DISTANCE metres on the embedded simulator and report error, time and limits."""
     if controller not in CONTROLLERS:
@@ -213,6 +221,7 @@ def drive(
         car=car_model, control_rate=rate, limits=limits, latency=assumed, goal=(distance, curvature), seed=seed,
         adapt=adapt,
     ))  # fmt: skip
+    live = _drive_view(limits, f"drive {distance:g} m: {controller} on {car_model.name}") if view else None
     with _recording(recorder):
         if recorder is not None:
             from f110nav.logs.recorder import GoalRecorder
@@ -227,10 +236,12 @@ def drive(
                 limits=limits,
                 control_rate=rate,
                 seed=seed,
-                observer=recorder,
+                observer=recorder if live is None else live.observer(recorder),
             )
         except ConfigError as error:
             _config_error(error)
+    if live is not None:
+        live.finish(result)
     plot_note = ""
     if not no_plot:
         plot_note = _write_plot(result, limits, plot)
@@ -241,7 +252,9 @@ def drive(
         summary = {"controller": controller, "car": car_model.name, **result.summary()}
         if not no_plot and not plot_note.startswith("plot skipped"):
             summary["plot"] = str(plot)
-        print(json.dumps(summary))
+        print(json.dumps(summary), flush=True)
+        if live is not None:
+            live.hold()
         return
     from f110nav.report import summary_table
 
@@ -249,6 +262,8 @@ def drive(
     for note in (plot_note, learned_note):
         if note:
             console.print(note, markup=False, highlight=False)
+    if live is not None:
+        live.hold()
 
 
 @app.command()
@@ -703,6 +718,81 @@ def sweep(
     if plot is not None and parsed.plot_axes is not None:
         write_heatmap(rows, *parsed.plot_axes, plot)
         console.print(f"heatmap: {plot}")
+
+
+@app.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+def view(
+    ctx: typer.Context,
+    log: Annotated[
+        Path | None,
+        typer.Argument(help="A recorded drive to replay with a time slider (.mcap, a bag, .csv); none: live ROS 2."),
+    ] = None,
+    port: Annotated[
+        int | None, typer.Option(help="Port to serve on (default 8110, or any free one if it is taken; 0: any).")
+    ] = None,
+    host: Annotated[
+        str, typer.Option(help="Address to serve on; anything but 127.0.0.1 exposes the page to the network.")
+    ] = "127.0.0.1",
+    nav_node: Annotated[str, typer.Option(help="Name of the navigation node whose limits to show.")] = "f110nav_nav",
+    wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m].")] = 0.324,
+) -> None:
+    """Watch drives in the browser: live from a ROS 2 graph (`ros nav`, `ros sim`, a car) or a log replayed.
+
+    Extra arguments go to ROS (e.g. --ros-args -r __ns:=/car1).
+    """
+    if port is not None and not 0 <= port <= 65535:
+        fail(f"--port must be a whole number in [0, 65535], got {port}")
+    if log is not None and not log.exists():
+        fail(f"LOG {str(log)!r}: no such file or folder")
+    try:
+        from f110nav.view.app import MissingExtraError, exposure_warning, require, serve_log, serve_ros
+
+        require()
+    except MissingExtraError as error:
+        fail(f"f110nav view {error}")
+    warning = exposure_warning(host)
+    if warning:
+        _warn(warning)
+
+    def say(line: str) -> None:
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
+
+    try:
+        if log is not None:
+            from f110nav.view.sources import LogError
+
+            try:
+                serve_log(log, host=host, port=port, say=say)
+            except LogError as error:
+                fail(f"cannot show {log}: {error}")
+        else:
+            try:
+                import rclpy  # noqa: F401
+            except ImportError:
+                fail("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'")
+            serve_ros(host=host, port=port, nav_node=nav_node, wheelbase=wheelbase, args=["f110nav", *ctx.args],
+                      say=say)  # fmt: skip
+    except OSError as error:
+        fail(f"cannot serve the view on {host}:{port}: {error.strerror or error}")
+
+
+def _drive_view(limits: MotionLimits, title: str) -> Any:
+    """`drive --view`: the page, up and waiting for a browser (a one-line error without the extra)."""
+    try:
+        from f110nav.view.app import DriveView, MissingExtraError, require
+
+        require()
+    except MissingExtraError as error:
+        fail(f"--view {error}")
+    try:
+        live = DriveView(
+            limits=limits, title=title, host="127.0.0.1", port=None,
+            say=lambda line: err_console.print(line, markup=False, highlight=False, soft_wrap=True),
+        )  # fmt: skip
+    except OSError as error:
+        fail(f"--view cannot serve on 127.0.0.1: {error.strerror or error}")
+    live.wait_for_page(timeout=30.0)
+    return live
 
 
 ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)

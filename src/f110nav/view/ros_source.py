@@ -1,0 +1,144 @@
+"""The live view of a running ROS 2 graph (`ros nav`, `ros sim`, a real car): a listening node.
+
+It only subscribes — /odom, /sim/true_pose, /nav/status, /nav/goal and both drive conventions
+— best effort, so the nav node never waits for it, and asks the nav node for its limits (for
+the T* profile) when it appears and whenever its parameters change. Imports rclpy lazily.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from f110nav.core.limits import MotionLimits
+from f110nav.errors import ConfigError
+from f110nav.view.sources import Sink
+from f110nav.view.timeline import StatusView, Timeline
+
+_LIMIT_PARAMETERS = ("max_speed", "max_accel", "max_decel", "max_curvature")
+#: A stamp this close to the wall clock [s] is taken as wall time (else /clock drives the graph).
+_WALL_CLOCK_S = 60.0
+
+
+def run_ros_view(sink: Sink, *, nav_node: str = "f110nav_nav", wheelbase: float = 0.324, args: list[str]) -> None:
+    """Subscribe until SIGINT/SIGTERM, feeding `sink`."""
+    from f110nav.ros import configure_environment, spin_until_signalled
+
+    configure_environment()
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = _make_node(sink, nav_node, wheelbase)
+        try:
+            spin_until_signalled(node, period=0.02)
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+def _any(value: object) -> Any:
+    """A parameter's value as whatever it is (float() then refuses what is not a number)."""
+    return value
+
+
+def _wall_ms(stamp: float) -> float | None:
+    return stamp * 1000.0 if abs(stamp - time.time()) < _WALL_CLOCK_S else None
+
+
+def _make_node(sink: Sink, nav_node: str, wheelbase: float) -> Any:
+    import ackermann_msgs.msg
+    import amrl_msgs.msg
+    import f110nav_msgs.msg
+    import nav_msgs.msg
+    from geometry_msgs.msg import PoseStamped
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.node import Node
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from f110nav.ros import odometry_qos
+    from f110nav.ros.cdr import CdrError, decode_amrl_drive, decode_odometry
+    from f110nav.ros.convert import steering_to_curvature, yaw_of
+
+    listen = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)  # never slows a publisher
+
+    class ViewNode(Node):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__("f110nav_view")
+            self.timeline = Timeline(wall_ms=_wall_ms)
+            self.params = AsyncParameterClient(self, nav_node)
+            self._asking: Any = None
+            self._limits_known = False
+            self.create_subscription(nav_msgs.msg.Odometry, "/odom", self._on_odom, odometry_qos(), raw=True)
+            self.create_subscription(PoseStamped, "/sim/true_pose", self._on_pose, listen)
+            self.create_subscription(f110nav_msgs.msg.NavStatus, "/nav/status", self._on_status, listen)
+            self.create_subscription(f110nav_msgs.msg.DriveGoal, "/nav/goal", self._on_goal, listen)
+            self.create_subscription(
+                amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", self._on_amrl, listen, raw=True
+            )
+            self.create_subscription(ackermann_msgs.msg.AckermannDriveStamped, "/drive", self._on_ackermann, listen)
+            self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, 10)
+            self.create_timer(1.0, self._ask_limits)
+
+        def _on_odom(self, data: bytes) -> None:
+            try:
+                _, odom = decode_odometry(data)
+            except CdrError:
+                return
+            sink.publish(
+                self.timeline.odometry(odom.stamp, *odom.loc, odom.angle, odom.vel[0], received_ms=time.time() * 1000.0)
+            )
+
+        def _on_pose(self, msg: Any) -> None:
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            p = msg.pose.position
+            sink.publish(self.timeline.true_pose(stamp, float(p.x), float(p.y), yaw_of(msg.pose.orientation)))
+
+        def _on_status(self, msg: Any) -> None:
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            sink.publish(self.timeline.status(stamp, StatusView.of_message(msg)))
+
+        def _on_goal(self, msg: Any) -> None:
+            sink.publish(self.timeline.goal(float(msg.distance), float(msg.curvature), self.timeline.last_time))
+
+        def _on_amrl(self, data: bytes) -> None:
+            try:
+                stamp, velocity, curvature = decode_amrl_drive(data)
+            except CdrError:
+                return
+            sink.publish(self.timeline.command(stamp.seconds, velocity, curvature))
+
+        def _on_ackermann(self, msg: Any) -> None:
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            curvature = steering_to_curvature(float(msg.drive.steering_angle), wheelbase)
+            sink.publish(self.timeline.command(stamp, float(msg.drive.speed), curvature))
+
+        def _on_parameters(self, event: Any) -> None:
+            if event.node.lstrip("/") == nav_node.lstrip("/"):
+                names = {p.name for p in (*event.new_parameters, *event.changed_parameters)}
+                if names & set(_LIMIT_PARAMETERS):
+                    self._limits_known = False
+                    self._ask_limits()
+
+        def _ask_limits(self) -> None:
+            """Once a second until known: the nav node's limits (for the T* profile)."""
+            if self._limits_known or self._asking is not None or not self.params.services_are_ready():
+                return
+            self._asking = self.params.get_parameters(list(_LIMIT_PARAMETERS))
+            self._asking.add_done_callback(self._got_limits)
+
+        def _got_limits(self, future: Any) -> None:
+            self._asking = None
+            try:
+                values = [float(_any(parameter_value_to_python(v))) for v in future.result().values]
+                limits = MotionLimits(*values)
+            except (ConfigError, TypeError, ValueError, AttributeError):
+                return
+            self._limits_known = True
+            sink.publish(self.timeline.set_limits(limits, self.timeline.last_time))
+
+    return ViewNode()
