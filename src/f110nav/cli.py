@@ -740,6 +740,8 @@ def view(
 
     Extra arguments go to ROS (e.g. --ros-args -r __ns:=/car1).
     """
+    from rich.markup import escape
+
     if port is not None and not 0 <= port <= 65535:
         fail(f"--port must be a whole number in [0, 65535], got {port}")
     if log is not None and not log.exists():
@@ -749,7 +751,7 @@ def view(
 
         require()
     except MissingExtraError as error:
-        fail(f"f110nav view {error}")
+        fail(escape(f"f110nav view {error}"))
     warning = exposure_warning(host)
     if warning:
         _warn(warning)
@@ -764,12 +766,12 @@ def view(
             try:
                 serve_log(log, host=host, port=port, say=say)
             except LogError as error:
-                fail(f"cannot show {log}: {error}")
+                fail(escape(f"cannot show {log}: {error}"))
         else:
             try:
                 import rclpy  # noqa: F401
             except ImportError:
-                fail("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'")
+                fail(escape("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'"))
             serve_ros(host=host, port=port, nav_node=nav_node, wheelbase=wheelbase, args=["f110nav", *ctx.args],
                       say=say)  # fmt: skip
     except OSError as error:
@@ -778,12 +780,14 @@ def view(
 
 def _drive_view(limits: MotionLimits, title: str) -> Any:
     """`drive --view`: the page, up and waiting for a browser (a one-line error without the extra)."""
+    from rich.markup import escape
+
     try:
         from f110nav.view.app import DriveView, MissingExtraError, require
 
         require()
     except MissingExtraError as error:
-        fail(f"--view {error}")
+        fail(escape(f"--view {error}"))
     try:
         live = DriveView(
             limits=limits, title=title, host="127.0.0.1", port=None,

@@ -34,10 +34,14 @@ def require() -> None:
 
 
 def exposure_warning(host: str) -> str | None:
-    """The warning to print when the page is served beyond this machine."""
-    from f110nav.view.server import LOOPBACK
+    """The warning to print when the page is served beyond this machine (None on loopback)."""
+    import ipaddress
 
-    if host in LOOPBACK:
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: it may resolve to anything
+        loopback = False
+    if loopback:
         return None
     return (
         f"--host {host}: the view is reachable from other machines on your network, without any "

@@ -225,10 +225,12 @@ class ViewServer:
 
     async def _main(self) -> None:
         self._loop, self._stop = asyncio.get_running_loop(), asyncio.Event()
-        runner = web.AppRunner(make_app(self.hub, host=self.host), access_log=None, handle_signals=False)
+        runner = web.AppRunner(
+            make_app(self.hub, host=self.host), access_log=None, handle_signals=False, shutdown_timeout=0.5
+        )
         await runner.setup()
         try:
-            site = web.TCPSite(runner, self.host, self.port, shutdown_timeout=0.5)
+            site = web.TCPSite(runner, self.host, self.port)
             await site.start()
         except BaseException as error:
             self._error = error

@@ -27,7 +27,8 @@ class Sink(Protocol):
 
 
 class DriveFeed:
-    """A drive observer that feeds a timeline, paced to the wall clock at `speed` x real time."""
+    """A drive observer that feeds a timeline, paced to the wall clock at `speed` x real time
+    (`math.inf`: not paced, as fast as the simulator runs)."""
 
     def __init__(self, sink: Sink, *, limits: MotionLimits | None, speed: float = 1.0) -> None:
         self._sink = sink
@@ -36,11 +37,13 @@ class DriveFeed:
         self.timeline = Timeline(limits=limits, wall_ms=self._wall_ms)
 
     def _wall_ms(self, sim_time: float) -> float | None:
-        if self._origin is None:
+        if self._origin is None or math.isinf(self._speed):
             return None
         return 1000.0 * (self._origin[1] + (sim_time - self._origin[0]) / self._speed)
 
     def _pace(self, now: float) -> None:
+        if math.isinf(self._speed):
+            return
         if self._origin is None:
             self._origin = (now, time.time())
             return

@@ -1,0 +1,120 @@
+"""The view's server on 127.0.0.1: the websocket, late pages, the Host check; and the CLI's edges."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from f110nav.cli import app
+from f110nav.view.server import Hub, ViewServer, dumps
+
+aiohttp = pytest.importorskip("aiohttp", reason="the view extra: scripts/test.sh installs it (CI always has it)")
+
+
+@pytest.fixture
+def server() -> Iterator[ViewServer]:
+    running = ViewServer(Hub({"mode": "live", "source": "test"}), host="127.0.0.1", port=0)
+    running.start()
+    try:
+        yield running
+    finally:
+        running.stop()
+
+
+async def _read(url: str, count: int) -> list[dict[str, object]]:
+    async with aiohttp.ClientSession() as session, session.ws_connect(url + "ws") as ws:
+        return [json.loads((await ws.receive(timeout=5)).data) for _ in range(count)]
+
+
+def test_a_page_gets_the_history_then_every_new_item_once(server: ViewServer) -> None:
+    server.hub.publish([{"k": "cmd", "T": 0.0, "g": 0, "t": 0.0, "v": 1.0, "c": 0.0}])
+
+    async def scenario() -> tuple[list[dict[str, object]], list[dict[str, object]]]:
+        async with aiohttp.ClientSession() as session, session.ws_connect(server.url + "ws") as ws:
+            first = [json.loads((await ws.receive(timeout=5)).data) for _ in range(2)]
+            # Published from another thread, as a drive or a ROS callback does.
+            threading.Thread(
+                target=server.hub.publish, args=([{"k": "cmd", "T": 0.05, "g": 0, "t": 0.05, "v": 0.5, "c": 0.0}],)
+            ).start()
+            later = json.loads((await ws.receive(timeout=5)).data)
+            return first, [later]
+
+    (hello, history), (live,) = asyncio.run(scenario())
+    assert hello == {"type": "hello", "mode": "live", "source": "test"}
+    assert history == {"type": "items", "items": [{"k": "cmd", "T": 0.0, "g": 0, "t": 0.0, "v": 1.0, "c": 0.0}]}
+    assert live["items"] == [{"k": "cmd", "T": 0.05, "g": 0, "t": 0.05, "v": 0.5, "c": 0.0}]
+    # A page that connects afterwards sees both, in order (a drive that ended stays on screen).
+    _, late = asyncio.run(_read(server.url, 2))
+    items: Any = late["items"]
+    assert [i["v"] for i in items] == [1.0, 0.5]
+
+
+def test_the_page_and_its_plot_library_are_served_from_the_package(server: ViewServer) -> None:
+    async def fetch(path: str, headers: dict[str, str] | None = None) -> tuple[int, str]:
+        async with aiohttp.ClientSession() as session, session.get(server.url + path, headers=headers) as response:
+            return response.status, await response.text()
+
+    status, page = asyncio.run(fetch(""))
+    assert status == 200 and "/static/vendor/uplot/uPlot.iife.min.js" in page and "http" not in page.split("<body>")[1]
+    status, library = asyncio.run(fetch("static/vendor/uplot/uPlot.iife.min.js"))
+    assert status == 200 and "uPlot" in library
+    status, license_text = asyncio.run(fetch("static/vendor/uplot/LICENSE"))
+    assert status == 200 and "MIT License" in license_text
+    assert asyncio.run(fetch("static/../server.py"))[0] == 404
+    # DNS rebinding: a page served under another name must not read the drive.
+    assert asyncio.run(fetch("history.json", {"Host": "attacker.example:80"}))[0] == 403
+    status, history = asyncio.run(fetch("history.json"))
+    assert status == 200 and json.loads(history)["mode"] == "live"
+
+
+def test_non_finite_numbers_go_out_as_null() -> None:
+    assert json.loads(dumps({"items": [{"v": float("nan"), "w": [float("inf"), 1.0]}]})) == {
+        "items": [{"v": None, "w": [None, 1.0]}]
+    }
+
+
+def test_view_refuses_bad_input_with_one_line(tmp_path: Path) -> None:
+    runner = CliRunner()
+    result = runner.invoke(app, ["view", str(tmp_path / "missing.mcap")])
+    assert result.exit_code == 2 and "no such file" in result.output
+    result = runner.invoke(app, ["view", "--port", "70000"])
+    assert result.exit_code == 2 and "--port must be" in result.output
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    result = runner.invoke(app, ["view", str(bad), "--port", "0"])
+    assert result.exit_code == 2 and "cannot show" in result.output and "not a log CSV" in result.output
+
+
+def test_a_host_beyond_loopback_is_warned_about(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import f110nav.view.app as view_app
+
+    served: list[str] = []
+    monkeypatch.setattr(view_app, "serve_log", lambda path, *, host, port, say: served.append(host))
+    log = tmp_path / "run.csv"
+    log.write_text("t_cmd,cmd_velocity,t_odom,odom_x,odom_y,odom_theta,odom_speed\n0,0,0,0,0,0,0\n")
+    result = CliRunner().invoke(app, ["view", str(log), "--host", "0.0.0.0"])  # not bound: serve_log is replaced
+    assert result.exit_code == 0 and served == ["0.0.0.0"]
+    assert "warning" in result.output and "reachable from other machines" in result.output
+    assert view_app.exposure_warning("127.0.0.1") is None and view_app.exposure_warning("::1") is None
+    assert view_app.exposure_warning("192.168.1.20") is not None
+
+
+@pytest.mark.parametrize("args", [["view"], ["drive", "1", "--view", "--no-plot"]])
+def test_without_the_extra_it_says_what_to_install(args: list[str]) -> None:
+    code = (
+        f"import sys; sys.modules['aiohttp'] = None; sys.argv = ['f110nav', *{args!r}]\n"
+        "from f110nav.cli import main\nmain()"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'f110nav[view]'" in lines[0], out.stderr
