@@ -9,17 +9,20 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[dev,ros]'
+.venv/bin/python -m pip install --quiet -e '.[dev,ros,view]'
 
 # Any DDS process a test starts stays on loopback, in a domain of its own (see tests/conftest.py).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 
 # The ROS 2 interface packages (amrl_msgs, ackermann_msgs, tf2_msgs, f110nav_msgs) are built
-# from interfaces/ the first time (cmake + g++, under a minute); later runs find them.
-if ! command -v cmake >/dev/null || ! command -v c++ >/dev/null; then
-  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    apt-get update -qq && apt-get install -y -qq cmake g++ >/dev/null
-  fi
+# from interfaces/ the first time (cmake + g++, under a minute); later runs find them. The live
+# view's browser tests drive Debian's headless Chromium (Playwright downloads no browser here).
+missing=()
+command -v cmake >/dev/null || missing+=(cmake)
+command -v c++ >/dev/null || missing+=(g++)
+[ -x /usr/lib/chromium/chromium ] || command -v chromium >/dev/null || missing+=(chromium)
+if [ "${#missing[@]}" -gt 0 ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 .venv/bin/f110nav ros build-interfaces
 

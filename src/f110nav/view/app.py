@@ -67,16 +67,26 @@ def start_server(hello: dict[str, Any], *, host: str, port: int | None) -> Any:
     return server
 
 
-def wait_for_signal() -> None:
-    """Block until SIGINT or SIGTERM (the page stays up meanwhile)."""
-    stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        while not stop.wait(0.2):
-            pass
-    finally:
-        for signum, handler in previous.items():
+class StopSignals:
+    """SIGINT and SIGTERM set `stopped` while in this block (installed before the address is
+    printed, so a signal that follows it always ends the view cleanly, exit code 0)."""
+
+    def __init__(self) -> None:
+        self.stopped = threading.Event()
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> StopSignals:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous[signum] = signal.signal(signum, lambda *_: self.stopped.set())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
             signal.signal(signum, handler)
+
+    def wait(self) -> None:
+        while not self.stopped.wait(0.2):
+            pass
 
 
 class DriveView:
@@ -111,12 +121,13 @@ class DriveView:
 
     def hold(self) -> None:
         """Keep the page up (the drive stays on screen) until Ctrl-C."""
-        self._say(f"view: the drive stays on {self.server.url} until Ctrl-C")
-        try:
-            wait_for_signal()
-        finally:
-            time.sleep(0.05)
-            self.server.stop()
+        with StopSignals() as signals:
+            self._say(f"view: the drive stays on {self.server.url} until Ctrl-C")
+            try:
+                signals.wait()
+            finally:
+                time.sleep(0.05)
+                self.server.stop()
 
 
 def serve_log(path: Path, *, host: str, port: int | None, say: Callable[[str], None]) -> None:
@@ -124,13 +135,14 @@ def serve_log(path: Path, *, host: str, port: int | None, say: Callable[[str], N
     from f110nav.view.sources import read_log
 
     items, describe = read_log(path)
-    server = start_server({"mode": "replay", **describe}, host=host, port=port)
-    server.hub.publish(items)
-    say(f"view: {server.url} ({len(items)} items from {path}; Ctrl-C to stop)")
-    try:
-        wait_for_signal()
-    finally:
-        server.stop()
+    with StopSignals() as signals:
+        server = start_server({"mode": "replay", **describe}, host=host, port=port)
+        server.hub.publish(items)
+        say(f"view: {server.url} ({len(items)} items from {path}; Ctrl-C to stop)")
+        try:
+            signals.wait()
+        finally:
+            server.stop()
 
 
 def serve_ros(
@@ -139,9 +151,12 @@ def serve_ros(
     """`view`: a live ROS 2 graph, until Ctrl-C."""
     from f110nav.view.ros_source import run_ros_view
 
-    server = start_server({"mode": "live", "source": f"ROS 2 ({nav_node})"}, host=host, port=port)
-    say(f"view: {server.url} (listening to /odom, /nav/status, /sim/true_pose and the drive topics; Ctrl-C to stop)")
-    try:
-        run_ros_view(server.hub, nav_node=nav_node, wheelbase=wheelbase, args=args)
-    finally:
-        server.stop()
+    with StopSignals() as signals:
+        server = start_server({"mode": "live", "source": f"ROS 2 ({nav_node})"}, host=host, port=port)
+        say(
+            f"view: {server.url} (listening to /odom, /nav/status, /sim/true_pose and the drive topics; Ctrl-C to stop)"
+        )
+        try:
+            run_ros_view(server.hub, nav_node=nav_node, wheelbase=wheelbase, args=args, stop=signals.stopped)
+        finally:
+            server.stop()

@@ -7,6 +7,7 @@ the T* profile) when it appears and whenever its parameters change. Imports rclp
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any
 
@@ -20,20 +21,27 @@ _LIMIT_PARAMETERS = ("max_speed", "max_accel", "max_decel", "max_curvature")
 _WALL_CLOCK_S = 60.0
 
 
-def run_ros_view(sink: Sink, *, nav_node: str = "f110nav_nav", wheelbase: float = 0.324, args: list[str]) -> None:
-    """Subscribe until SIGINT/SIGTERM, feeding `sink`."""
-    from f110nav.ros import configure_environment, spin_until_signalled
+def run_ros_view(
+    sink: Sink, *, nav_node: str = "f110nav_nav", wheelbase: float = 0.324, args: list[str], stop: threading.Event
+) -> None:
+    """Subscribe, feeding `sink`, until `stop` is set (by the caller's signal handlers)."""
+    from f110nav.ros import configure_environment
 
     configure_environment()
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = _make_node(sink, nav_node, wheelbase)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         try:
-            spin_until_signalled(node, period=0.02)
+            while not stop.is_set():
+                executor.spin_once(timeout_sec=0.05)
         finally:
+            executor.remove_node(node)
             node.destroy_node()
     finally:
         rclpy.try_shutdown()

@@ -1,0 +1,80 @@
+"""`f110nav view` on a live ROS 2 graph over DDS (loopback only): `ros sim` + `ros nav` + `view`
+as three processes, goals sent by an observer node here, the page in headless Chromium."""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy", reason="ROS 2 not installed: scripts/test.sh installs it (CI always has it)")
+pytest.importorskip("f110nav_msgs.msg", reason="interfaces not built: scripts/test.sh builds them")
+
+from tests.ros.graph import ENV, Observer, start, stop
+from tests.view.browser import Browser, browser, f110nav, keep_screenshot, numbers, p95, read_url, text
+
+__all__ = ["browser"]  # the fixture
+
+
+@pytest.fixture
+def observer() -> Iterator[Observer]:
+    obs = Observer()
+    yield obs
+    obs.close()
+
+
+def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
+    browser: Browser, observer: Observer, tmp_path: Path
+) -> None:
+    # ut-automata-exact: odometry at exactly 40 Hz.
+    sim = start("sim", "--car", "ut-automata-exact")
+    nav = start("nav", "--car", "ut-automata-exact", "--rate", "40", "--max-speed", "1.2")
+    view = f110nav("view", "--port", "0", env=ENV)
+    try:
+        assert view.stdout is not None
+        url, _ = read_url(view.stdout)
+        page = browser.page(url)
+        # The view has found the nav node (its status) and its limits (parameters) before any goal.
+        page.wait_for_function("window.f110view.state.status !== null", timeout=30_000)
+        page.wait_for_function("window.f110view.state.limits !== null", timeout=30_000)
+        assert "1.20 m/s" in text(page, "limits")
+        for distance in (1.0, -0.5):
+            assert observer.send_goal(distance)
+            assert observer.spin_until(lambda: bool(observer.status.done), timeout=30)
+        observer.spin_until(lambda: False, timeout=0.5)  # the last poses
+        page.wait_for_function(
+            "window.f110view.state.goals.length === 2 && window.f110view.state.goals.every(g => g.done)",
+            timeout=10_000,
+        )
+        page.wait_for_timeout(1500)  # at rest the true pose is shown once a second
+        assert text(page, "phase") == "done"
+        assert "goal reached" in text(page, "verdict")
+        history = text(page, "history")
+        assert "1.000 m\tdone" in history and "-0.500 m\tdone" in history
+        # The newest point is where the simulator says the car is.
+        assert observer.pose is not None
+        assert numbers(text(page, "true-pose"))[:2] == pytest.approx(observer.pose[:2], abs=1e-4)
+        travel = page.evaluate("window.f110view.state.goals[1].tru.p.at(-1)")
+        assert travel == pytest.approx(-0.5, abs=2e-3)
+        # Each goal has its time-optimal profile (limits read from the nav node's parameters).
+        assert page.evaluate("window.f110view.state.goals.every(g => g.profile !== null)")
+        latency = page.evaluate("window.f110view.latency")
+        keep_screenshot(page, tmp_path / "ros-view.png")
+    finally:
+        stop(view)
+        out = stop(nav)
+        stop(sim)
+    assert view.returncode == 0, out
+    # Odometry stamped by `ros sim` (40 Hz) to the screen, through DDS, the view node and the page.
+    assert len(latency) >= 60
+    assert p95(latency) <= 100.0, sorted(latency)[-20:]
+
+
+def test_view_stops_on_sigterm_too(observer: Observer) -> None:
+    view = f110nav("view", "--port", "0", env=ENV)
+    assert view.stdout is not None
+    read_url(view.stdout)
+    view.send_signal(signal.SIGTERM)
+    assert view.wait(timeout=20) == 0
