@@ -72,6 +72,16 @@ def test_the_page_and_its_plot_library_are_served_from_the_package(server: ViewS
     assert asyncio.run(fetch("static/../server.py"))[0] == 404
     # DNS rebinding: a page served under another name must not read the drive.
     assert asyncio.run(fetch("history.json", {"Host": "attacker.example:80"}))[0] == 403
+    async def socket_from(origin: str) -> int:
+        async with aiohttp.ClientSession() as session:
+            try:
+                async with session.ws_connect(server.url + "ws", headers={"Origin": origin}):
+                    return 101
+            except aiohttp.WSServerHandshakeError as error:
+                return error.status
+
+    assert asyncio.run(socket_from("https://attacker.example")) == 403  # another web site's page
+    assert asyncio.run(socket_from(server.url.rstrip("/"))) == 101  # our own page
     status, history = asyncio.run(fetch("history.json"))
     assert status == 200 and json.loads(history)["mode"] == "live"
 

@@ -5,7 +5,8 @@ loop that sends each new batch to every connected page (a page that connects lat
 the whole history, so a drive that ended stays on screen). A page that cannot keep up (its
 queue of unsent batches fills) is disconnected rather than slowing the others or the source.
 Requests whose Host header is not this server's loopback name are refused (a web page elsewhere
-cannot read the drive through DNS rebinding).
+cannot read the drive through DNS rebinding), and so are websockets opened by a page of another
+origin (browsers let any site connect to 127.0.0.1).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import threading
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from typing import Any
+from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
@@ -154,6 +156,10 @@ def make_app(hub: Hub, *, host: str) -> web.Application:
         return web.Response(text=dumps({**hub.hello, "items": hub.history}), content_type="application/json")
 
     async def socket(request: web.Request) -> web.WebSocketResponse:
+        origin = urlsplit(request.headers.get("Origin", "")).hostname
+        if host in LOOPBACK and origin is not None and origin not in LOOPBACK:
+            # Browsers let any web site open a websocket to 127.0.0.1: only our own page may.
+            raise web.HTTPForbidden(text="f110nav view: websocket from another origin\n")
         ws = web.WebSocketResponse(heartbeat=20.0)
         await ws.prepare(request)
         queue, first = hub.attach()
