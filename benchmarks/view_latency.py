@@ -42,11 +42,21 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, math.floor(q * len(ordered)))] if ordered else math.nan
 
 
+def wait_for_quiet(max_load: float = 1.0, patience: float = 1800.0) -> float:
+    """Wait until the 1-minute load average is below `max_load` (other work on a 2-core machine
+    moves the figures more than the view could); the load then."""
+    deadline = time.monotonic() + patience
+    while (load := os.getloadavg()[0]) >= max_load and time.monotonic() < deadline:
+        time.sleep(10.0)
+    return load
+
+
 def main() -> None:
     from playwright.sync_api import sync_playwright
 
-    print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
+    print(f"load average before: {wait_for_quiet():.2f}", flush=True)
     alone = run_benchmark()
+    print(f"load average between: {os.getloadavg()[0]:.2f}", flush=True)
     print("## without the view\n" + alone, flush=True)
     view = subprocess.Popen(
         [sys.executable, "-m", "f110nav.cli", "view", "--port", "0"],

@@ -78,7 +78,7 @@ def test_the_page_and_its_plot_library_are_served_from_the_package(server: ViewS
                 async with session.ws_connect(server.url + "ws", headers={"Origin": origin}):
                     return 101
             except aiohttp.WSServerHandshakeError as error:
-                return error.status
+                return int(error.status)
 
     assert asyncio.run(socket_from("https://attacker.example")) == 403  # another web site's page
     assert asyncio.run(socket_from(server.url.rstrip("/"))) == 101  # our own page

@@ -1,14 +1,17 @@
 """The live view of a running ROS 2 graph (`ros nav`, `ros sim`, a real car): a listening node.
 
 It only subscribes — /odom, /sim/true_pose, /nav/status, /nav/goal and both drive conventions
-— best effort, so the nav node never waits for it, and asks the nav node for its limits (for
-the T* profile) when it appears and whenever its parameters change. Imports rclpy lazily.
+— best effort, so the nav node never waits for it, samples the fast topics on arrival (what a
+page can show, at a fraction of the decoding), and asks the nav node for its limits (for the
+T* profile) when it appears and whenever its parameters change. Imports rclpy lazily.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from f110nav.core.limits import MotionLimits
@@ -47,6 +50,40 @@ def run_ros_view(
         rclpy.try_shutdown()
 
 
+#: Arrival sampling of the fast topics [s] (what the page can show; see `_Latest`).
+ODOM_INTERVAL_S = 0.01
+POSE_INTERVAL_S = 0.02
+STATUS_INTERVAL_S = 0.01
+
+
+class _Latest:
+    """Handle a message at once if `interval` [s] has passed since the last one handled; else
+    keep it, newest only, and handle it `interval` after that one (`tick`), so the last state is
+    always shown while a 1 kHz topic is decoded at most 1/interval times a second. A state
+    that lasted less than `interval` can be skipped; counters (rejected odometry, jumps) are
+    cumulative and still show."""
+
+    def __init__(self, interval: float, handle: Callable[[bytes], None]) -> None:
+        self._interval = interval
+        self._handle = handle
+        self._last = -math.inf
+        self._kept: bytes | None = None
+
+    def offer(self, data: bytes) -> None:
+        now = time.monotonic()
+        if now - self._last >= self._interval:
+            self._last, self._kept = now, None
+            self._handle(data)
+        else:
+            self._kept = data
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self._kept is not None and now - self._last >= self._interval:
+            data, self._kept, self._last = self._kept, None, now
+            self._handle(data)
+
+
 def _any(value: object) -> Any:
     """A parameter's value as whatever it is (float() then refuses what is not a number)."""
     return value
@@ -67,12 +104,14 @@ def _make_node(sink: Sink, nav_node: str, wheelbase: float) -> Any:
     from rclpy.parameter import parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
 
     from f110nav.ros import odometry_qos
     from f110nav.ros.cdr import CdrError, decode_amrl_drive, decode_odometry
     from f110nav.ros.convert import steering_to_curvature, yaw_of
 
     listen = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)  # never slows a publisher
+    status_type = f110nav_msgs.msg.NavStatus
 
     class ViewNode(Node):  # type: ignore[misc]
         def __init__(self) -> None:
@@ -81,16 +120,29 @@ def _make_node(sink: Sink, nav_node: str, wheelbase: float) -> Any:
             self.params = AsyncParameterClient(self, nav_node)
             self._asking: Any = None
             self._limits_known = False
-            self.create_subscription(nav_msgs.msg.Odometry, "/odom", self._on_odom, odometry_qos(), raw=True)
-            self.create_subscription(PoseStamped, "/sim/true_pose", self._on_pose, listen)
-            self.create_subscription(f110nav_msgs.msg.NavStatus, "/nav/status", self._on_status, listen)
+            # Fast topics are sampled on arrival (`_Latest`): a 1 kHz stream costs a decode 100 times a second.
+            self.samplers = [
+                _Latest(ODOM_INTERVAL_S, self._on_odom),
+                _Latest(POSE_INTERVAL_S, lambda data: self._on_pose(deserialize_message(data, PoseStamped))),
+                _Latest(STATUS_INTERVAL_S, lambda data: self._on_status(deserialize_message(data, status_type))),
+                _Latest(STATUS_INTERVAL_S, self._on_amrl),
+            ]
+            odom, pose, status, amrl = (sampler.offer for sampler in self.samplers)
+            self.create_subscription(nav_msgs.msg.Odometry, "/odom", odom, odometry_qos(), raw=True)
+            self.create_subscription(PoseStamped, "/sim/true_pose", pose, listen, raw=True)
+            self.create_subscription(status_type, "/nav/status", status, listen, raw=True)
             self.create_subscription(f110nav_msgs.msg.DriveGoal, "/nav/goal", self._on_goal, listen)
             self.create_subscription(
-                amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", self._on_amrl, listen, raw=True
+                amrl_msgs.msg.AckermannCurvatureDriveMsg, "/ackermann_curvature_drive", amrl, listen, raw=True
             )
             self.create_subscription(ackermann_msgs.msg.AckermannDriveStamped, "/drive", self._on_ackermann, listen)
             self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameters, 10)
             self.create_timer(1.0, self._ask_limits)
+            self.create_timer(POSE_INTERVAL_S, self._catch_up)
+
+        def _catch_up(self) -> None:
+            for sampler in self.samplers:
+                sampler.tick()
 
         def _on_odom(self, data: bytes) -> None:
             try:

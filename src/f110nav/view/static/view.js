@@ -259,17 +259,23 @@ function drawHistory(state, shown) {
 
 let plots = null;
 
-function frame() {
-  if (view.dirty) {
+// At most one redraw per odometry period of a 40 Hz car: a faster stream (1 kHz) is shown as
+// it stands then, and the page spends no more CPU than that next to the nodes it watches.
+const MIN_FRAME_MS = 25;
+let lastDraw = -Infinity;
+
+function frame(now) {
+  if (view.dirty && now - lastDraw >= MIN_FRAME_MS - 2) {
+    lastDraw = now;
     view.dirty = false;
     const goal = shownGoal(view.state);
     drawPlots(plots, goal);
     drawText(view.state, goal);
     view.frames += 1;
-    const now = Date.now();
+    const drawn = Date.now();
     for (const [w, r] of view.pendingLatency) {
-      view.latency.push(now - w);
-      if (r !== null && r !== undefined) view.received.push(now - r);
+      view.latency.push(drawn - w);
+      if (r !== null && r !== undefined) view.received.push(drawn - r);
     }
     view.pendingLatency = [];
     if (view.latency.length > 5000) view.latency = view.latency.slice(-5000);
