@@ -72,6 +72,7 @@ def test_the_page_and_its_plot_library_are_served_from_the_package(server: ViewS
     assert asyncio.run(fetch("static/../server.py"))[0] == 404
     # DNS rebinding: a page served under another name must not read the drive.
     assert asyncio.run(fetch("history.json", {"Host": "attacker.example:80"}))[0] == 403
+
     async def socket_from(origin: str) -> int:
         async with aiohttp.ClientSession() as session:
             try:
