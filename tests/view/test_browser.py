@@ -104,6 +104,7 @@ def test_drive_view_shows_the_drive_live_and_keeps_it_on_screen(browser: Browser
     assert numbers(text(page, "true-pose"))[:2] == pytest.approx(poses[-1][1:3], abs=1e-4)
     # Odometry (40 Hz) to screen, from each message's stamp.
     assert len(latency) >= 120  # 3.7 s moving at 40 Hz; at rest thinned to one a second
+    print(f"odometry to screen: {len(latency)} messages, p95 {p95(latency):.1f} ms")
     assert p95(latency) <= 100.0, sorted(latency)[-20:]
 
 
