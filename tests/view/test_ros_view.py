@@ -62,6 +62,12 @@ def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
         assert page.evaluate("window.f110view.state.goals.every(g => g.profile !== null)")
         latency = page.evaluate("window.f110view.latency")
         keep_screenshot(page, tmp_path / "ros-view.png")
+        # The history: clicking the first goal shows it again (and stops following the newest).
+        page.click("#history tbody tr[data-goal='0']")
+        page.wait_for_function("document.getElementById('goal').textContent === '1.000 m'")
+        assert "goal reached" in text(page, "verdict") and not page.is_checked("#follow")
+        page.check("#follow")
+        page.wait_for_function("document.getElementById('goal').textContent === '-0.500 m'")
     finally:
         stop(view)
         out = stop(nav)
