@@ -7,6 +7,7 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -14,7 +15,7 @@ from f110nav import MotionLimits
 from f110nav.core.profile import optimal_time
 from f110nav.sim import load_car, navigation_for, run_drive
 from f110nav.sim.closed_loop import run_goals
-from f110nav.view.sources import DriveFeed
+from f110nav.view.sources import DriveFeed, read_log
 from f110nav.view.timeline import Item, StatusView, Timeline
 
 LIMITS = MotionLimits(max_speed=1.0, max_accel=4.0, max_decel=4.0)
@@ -140,3 +141,20 @@ def test_the_core_and_the_cli_import_without_the_view_extra() -> None:
 
 def _status(phase: str, *, goal: float, done: bool = False) -> StatusView:
     return StatusView(phase, "", goal, 0.0, 0.0, 0.0, 0.0, goal, 0.0, done, 0)
+
+
+def test_a_log_without_goals_or_status_is_shown_as_one_drive(tmp_path: Path) -> None:
+    """A car's log has odometry and commands only: one segment, as far as the odometry went."""
+    from f110nav.logs.io import CsvLogger
+
+    car = load_car("ut-automata-exact")
+    path = tmp_path / "car.csv"
+    with CsvLogger(path) as log:
+        result = run_drive(navigation_for(car, LIMITS, 20.0), car, distance=1.0, limits=LIMITS, control_rate=20.0,
+                           observer=log)  # fmt: skip
+    items, describe = read_log(path)
+    goals = [i for i in items if i["k"] == "goal"]
+    assert len(goals) == 1 and goals[0]["d"] == pytest.approx(1.0 - result.odometry_error_m, abs=1e-3)
+    odometry = [i for i in items if i["k"] == "odom"]
+    assert len(odometry) > 40 and odometry[-1]["x"] == pytest.approx(goals[0]["d"], abs=1e-9)
+    assert items[-1]["k"] == "end" and describe["source"] == "log car.csv"

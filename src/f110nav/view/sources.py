@@ -146,6 +146,16 @@ def read_log(path: Path) -> tuple[list[Item], dict[str, str]]:
         else:
             d, c = log.goals[i]
             at(last, _bind(timeline.goal, d, c, last))
+    if not log.goals and not any(topic == "status" for topic, _, _ in extra) and log.odometry:
+        # A log without goals or statuses (a car's bag, a CSV): one segment from the first
+        # odometry, towards the recorded goal or else as far as the odometry went.
+        first, final = log.odometry[0], log.odometry[-1]
+        goal = settings.goal if settings is not None and settings.goal is not None else None
+        if goal is None:
+            dx, dy = final.loc[0] - first.loc[0], final.loc[1] - first.loc[1]
+            goal = (math.cos(first.angle) * dx + math.sin(first.angle) * dy, 0.0)
+        at(-math.inf, lambda: timeline.odometry(first.stamp, *first.loc, first.angle, first.vel[0]))
+        at(-math.inf, _bind(timeline.begin, goal[0], goal[1], first.stamp))
     merged = sorted(events + [(t, n + order, action) for n, (t, action) in enumerate(extra_actions(timeline, extra))])
     items: list[Item] = []
     for _, _, action in merged:

@@ -167,6 +167,10 @@ class Timeline:
         self._pending = (float(distance), float(curvature))
         return []
 
+    def begin(self, distance: float, curvature: float, time: float) -> list[Item]:
+        """Start a goal's segment now, for a source that has no status to show it (a car's bag)."""
+        return self._start_goal(time, float(distance), float(curvature))
+
     def odometry(
         self, time: float, x: float, y: float, theta: float, speed: float, *, received_ms: float | None = None
     ) -> list[Item]:
