@@ -1,12 +1,16 @@
 """The nav node's latency with and without the live view watching, and the view's own latency.
 
-Runs `benchmarks/ros_latency.py` twice in one fresh ROS domain (loopback only): first alone,
-then with `f110nav view` subscribed to the same graph and its page open in headless Chromium
+Runs `benchmarks/ros_latency.py` in one fresh ROS domain (loopback only), alone and
+with `f110nav view` subscribed to the same graph and its page open in headless Chromium
 (Debian's, as the browser tests use it), so DDS delivers /odom, the commands and /nav/status to
-one more process and the page redraws while the node is measured. During the second run the
+one more process and the page redraws while the node is measured. While it watches, the
 page measures its own odometry-to-screen latency from the probe's odometry stamps (wall clock).
 
-    python benchmarks/view_latency.py [ros_latency.py arguments, e.g. --no-pin]
+    python benchmarks/view_latency.py [--rounds N] [ros_latency.py arguments, e.g. --no-pin]
+
+Without and with the view alternate, N rounds (default 2), each after waiting for a quiet
+machine (1-minute load average below 1, up to 30 minutes), so a change of load between them
+shows as a change between rounds rather than as the view's effect.
 """
 
 from __future__ import annotations
@@ -29,12 +33,12 @@ sys.path.insert(0, str(HERE.parent))
 from tests.view.browser import CHROMIUM_FLAGS, LOCAL, chromium  # noqa: E402
 
 
-def run_benchmark() -> str:
+def run_benchmark(args: list[str]) -> str:
     out = subprocess.run(
-        [sys.executable, str(HERE / "ros_latency.py"), *sys.argv[1:]], env=os.environ.copy(), capture_output=True,
-        text=True, check=True,
+        [sys.executable, str(HERE / "ros_latency.py"), *args], env=os.environ.copy(), capture_output=True, text=True,
+        check=True,
     )  # fmt: skip
-    return out.stdout
+    return "\n".join(line for line in out.stdout.splitlines() if line.startswith(("|", "CPU")))
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -51,42 +55,55 @@ def wait_for_quiet(max_load: float = 1.0, patience: float = 1800.0) -> float:
     return load
 
 
-def main() -> None:
-    from playwright.sync_api import sync_playwright
+class View:
+    """`f110nav view` on the graph, its page open in headless Chromium (as the browser tests)."""
 
-    print(f"load average before: {wait_for_quiet():.2f}", flush=True)
-    alone = run_benchmark()
-    print(f"load average between: {os.getloadavg()[0]:.2f}", flush=True)
-    print("## without the view\n" + alone, flush=True)
-    view = subprocess.Popen(
-        [sys.executable, "-m", "f110nav.cli", "view", "--port", "0"],
-        env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        assert view.stdout is not None
-        found = re.search(r"(http://127\.0\.0\.1:\d+/)", view.stdout.readline())
+    def __init__(self) -> None:
+        from playwright.sync_api import sync_playwright
+
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0"],
+            env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert self.process.stdout is not None
+        found = re.search(r"(http://127\.0\.0\.1:\d+/)", self.process.stdout.readline())
         assert found, "the view printed no address"
-        url = found.group(1)
-        with sync_playwright() as playwright:
-            browser = playwright.chromium.launch(executable_path=chromium(), args=CHROMIUM_FLAGS)
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.route("**/*", lambda route: route.continue_() if LOCAL.match(route.request.url) else route.abort())
-            page.goto(url)
-            time.sleep(2.0)
-            watched = run_benchmark()
-            latency = page.evaluate("window.f110view.latency")
-            frames = page.evaluate("window.f110view.frames")
-            browser.close()
-    finally:
-        view.terminate()
-        view.wait(timeout=20)
-    print("## with the view connected (f110nav view + its page in headless Chromium)\n" + watched)
-    print(
-        f"view page: {len(latency)} odometry messages drawn in {frames} frames, odometry stamp to screen "
-        f"p50 {percentile(latency, 0.5):.1f} ms, p95 {percentile(latency, 0.95):.1f} ms, "
-        f"max {max(latency, default=math.nan):.1f} ms"
-    )
-    print(f"load average after: {os.getloadavg()[0]:.2f}")
+        self.playwright = sync_playwright().start()
+        self.browser = self.playwright.chromium.launch(executable_path=chromium(), args=CHROMIUM_FLAGS)
+        self.page = self.browser.new_page(viewport={"width": 1400, "height": 1000})
+        self.page.route("**/*", lambda route: route.continue_() if LOCAL.match(route.request.url) else route.abort())
+        self.page.goto(found.group(1))
+        time.sleep(2.0)
+
+    def close(self) -> str:
+        latency = self.page.evaluate("window.f110view.latency")
+        frames = self.page.evaluate("window.f110view.frames")
+        self.browser.close()
+        self.playwright.stop()
+        self.process.terminate()
+        self.process.wait(timeout=20)
+        return (
+            f"view page: {len(latency)} odometry messages drawn in {frames} frames, odometry stamp to screen "
+            f"p50 {percentile(latency, 0.5):.1f} ms, p95 {percentile(latency, 0.95):.1f} ms, "
+            f"max {max(latency, default=math.nan):.1f} ms"
+        )
+
+
+def main() -> None:
+    rounds = 2
+    args = sys.argv[1:]
+    if args[:1] == ["--rounds"]:
+        rounds, args = int(args[1]), args[2:]
+    for round_ in range(1, rounds + 1):
+        print(f"## round {round_}: without the view (load average before: {wait_for_quiet():.2f})", flush=True)
+        print(run_benchmark(args), flush=True)
+        print(f"\n## round {round_}: with the view connected (load average before: {wait_for_quiet():.2f})")
+        view = View()
+        try:
+            table = run_benchmark(args)
+        finally:
+            summary = view.close()
+        print(table + "\n" + summary + f"\nload average after: {os.getloadavg()[0]:.2f}\n", flush=True)
 
 
 if __name__ == "__main__":
