@@ -44,10 +44,17 @@ def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
             assert observer.send_goal(distance)
             assert observer.spin_until(lambda: bool(observer.status.done), timeout=30)
         observer.spin_until(lambda: False, timeout=0.5)  # the last poses
-        page.wait_for_function(
-            "window.f110view.state.goals.length === 2 && window.f110view.state.goals.every(g => g.done)",
-            timeout=10_000,
-        )
+        # Both goals done, the newest last (under load the observer may send a goal twice, and the
+        # node then really starts it twice: the view shows every goal the node was given).
+        shown = "window.f110view.state.goals.map(g => [g.d, g.done])"
+        try:
+            page.wait_for_function(
+                f"(() => {{ const g = {shown}; const last = g[g.length - 1];"
+                " return last && last[0] === -0.5 && last[1] && g.some(x => x[0] === 1.0 && x[1]); })()",
+                timeout=10_000,
+            )
+        except Exception:
+            raise AssertionError(f"goals shown: {page.evaluate(shown)}; history: {text(page, 'history')}") from None
         page.wait_for_timeout(1500)  # at rest the true pose is shown once a second
         assert text(page, "phase") == "done"
         assert "goal reached" in text(page, "verdict")
@@ -56,14 +63,16 @@ def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
         # The newest point is where the simulator says the car is.
         assert observer.pose is not None
         assert numbers(text(page, "true-pose"))[:2] == pytest.approx(observer.pose[:2], abs=1e-4)
-        travel = page.evaluate("window.f110view.state.goals[1].tru.p.at(-1)")
+        travel = page.evaluate("window.f110view.state.goals.at(-1).tru.p.at(-1)")
         assert travel == pytest.approx(-0.5, abs=2e-3)
         # Each goal has its time-optimal profile (limits read from the nav node's parameters).
         assert page.evaluate("window.f110view.state.goals.every(g => g.profile !== null)")
         latency = page.evaluate("window.f110view.latency")
+        received = page.evaluate("window.f110view.received")
         keep_screenshot(page, tmp_path / "ros-view.png")
         # The history: clicking the first goal shows it again (and stops following the newest).
-        page.click("#history tbody tr[data-goal='0']")
+        first = page.evaluate("window.f110view.state.goals.find(g => g.d === 1.0 && g.done).g")
+        page.click(f"#history tbody tr[data-goal='{first}']")
         page.wait_for_function("document.getElementById('goal').textContent === '1.000 m'")
         assert "goal reached" in text(page, "verdict") and not page.is_checked("#follow")
         page.check("#follow")
@@ -75,7 +84,9 @@ def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
     assert view.returncode == 0, out
     # Odometry stamped by `ros sim` (40 Hz) to the screen, through DDS, the view node and the page.
     assert len(latency) >= 60
-    print(f"odometry to screen: {len(latency)} messages, p95 {p95(latency):.1f} ms")
+    print(
+        f"odometry to screen: {len(latency)} messages, p95 {p95(latency):.1f} ms (from the view node: {p95(received):.1f} ms)"
+    )
     assert p95(latency) <= 100.0, sorted(latency)[-20:]
 
 
