@@ -84,9 +84,8 @@ def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
     assert view.returncode == 0, out
     # Odometry stamped by `ros sim` (40 Hz) to the screen, through DDS, the view node and the page.
     assert len(latency) >= 60
-    print(
-        f"odometry to screen: {len(latency)} messages, p95 {p95(latency):.1f} ms (from the view node: {p95(received):.1f} ms)"
-    )
+    print(f"odometry to screen: {len(latency)} messages, p95 {p95(latency):.1f} ms", end=" ")
+    print(f"(from the view node: {p95(received):.1f} ms)")
     assert p95(latency) <= 100.0, sorted(latency)[-20:]
 
 
