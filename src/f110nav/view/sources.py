@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -69,9 +69,6 @@ class DriveFeed:
         fields = {**vars(status), **learned_fields(status), "phase": status.phase.value}
         view = StatusView.of_fields({**fields, "command_velocity": command.velocity})
         self._sink.publish(self.timeline.status(now, view))
-
-    def goal(self, distance: float, curvature: float) -> None:
-        self._sink.publish(self.timeline.goal(distance, curvature, self.timeline.last_time))
 
     def end(self, text: str) -> None:
         self._sink.publish(self.timeline.end(self.timeline.last_time, text))
@@ -156,7 +153,7 @@ def read_log(path: Path) -> tuple[list[Item], dict[str, str]]:
             goal = (math.cos(first.angle) * dx + math.sin(first.angle) * dy, 0.0)
         at(-math.inf, lambda: timeline.odometry(first.stamp, *first.loc, first.angle, first.vel[0]))
         at(-math.inf, _bind(timeline.begin, goal[0], goal[1], first.stamp))
-    merged = sorted(events + [(t, n + order, action) for n, (t, action) in enumerate(extra_actions(timeline, extra))])
+    merged = sorted(events + [(t, n + order, action) for n, (t, action) in enumerate(_extra_actions(timeline, extra))])
     items: list[Item] = []
     for _, _, action in merged:
         items += action()
@@ -172,7 +169,7 @@ def _bind(function: Callable[..., list[Item]], *args: Any) -> Callable[[], list[
     return lambda: function(*args)
 
 
-def extra_actions(
+def _extra_actions(
     timeline: Timeline, extra: Iterable[tuple[str, float, Any]]
 ) -> list[tuple[float, Callable[[], list[Item]]]]:
     """Status and true pose records as timeline calls at their times."""
@@ -185,14 +182,14 @@ def extra_actions(
     return out
 
 
-def _statuses_and_poses(path: Path, metadata: dict[str, str] | Any) -> list[tuple[str, float, Any]]:
+def _statuses_and_poses(path: Path, metadata: Mapping[str, str]) -> list[tuple[str, float, Any]]:
     """(/nav/status as StatusView | /sim/true_pose as (x, y, theta), at its stamp minus the
     recording's epoch) from a bag; nothing if it has neither."""
     from rosbags.highlevel import AnyReader
 
     from f110nav.logs.recorder import typestore
 
-    epoch = float(metadata.get("epoch_s", 0.0)) if metadata else 0.0
+    epoch = float(metadata.get("epoch_s", 0.0))
     out: list[tuple[str, float, Any]] = []
     source = path
     cleanup = None
