@@ -9,7 +9,11 @@ What is not run here, and why (the only exceptions):
 - `f110nav ros sim` and `f110nav ros nav --goal 2 --max-speed 1`, two terminals with DDS: the same
   two nodes drive 2 m in tests/ros/test_ros_graph.py (test_drives_two_metres_over_dds_and_stops_within_2_mm);
 - `f110nav ros goal 2 --wait`, the third terminal of the tools' recipe: tests/ros/test_tools.py runs
-  `ros sim`, `ros nav` and `ros goal ... --wait` so (test_goal_wait_drives_the_car_and_status_prints_each_change_once).
+  `ros sim`, `ros nav` and `ros goal ... --wait` so (test_goal_wait_drives_the_car_and_status_prints_each_change_once);
+- `f110nav drive 5 --view`, `f110nav view` and `f110nav view run.mcap`: each serves its page until
+  Ctrl-C; tests/view/test_browser.py runs the first and the last with headless Chromium watching
+  (test_drive_view_shows_the_drive_live_and_keeps_it_on_screen, test_a_recorded_drive_replays_with_a_time_slider)
+  and tests/view/test_ros_view.py the second against `ros sim` + `ros nav` over DDS.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ README = (ROOT / "README.md").read_text(encoding="utf-8")
 BIN = Path(sys.executable).parent
 SKIPPED = (
     "python3 -m venv", "/pip install", "./scripts/test.sh", "f110nav ros sim", "f110nav ros nav", "f110nav ros goal",
+    "--view", "f110nav view",
 )  # fmt: skip
 
 #: Stand-ins for what a snippet leaves to its reader, keyed by a line of the snippet: the API
@@ -75,7 +80,7 @@ def commands(block: str) -> list[str]:
 
 def test_the_readme_has_the_snippets_this_test_runs() -> None:
     assert len(blocks("python")) == 3
-    assert len(blocks("bash")) == 4
+    assert len(blocks("bash")) == 5
     assert len(blocks("toml")) == 1
 
 

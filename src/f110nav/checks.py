@@ -39,6 +39,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "ruckig": ("ruckig",),
     "dask": ("dask", "distributed"),
     "ros": ("rclpy", "nav_msgs", "geometry_msgs"),
+    "view": ("aiohttp",),
 }
 #: Controllers that need an extra.
 CONTROLLER_EXTRAS = {"ruckig": "ruckig"}

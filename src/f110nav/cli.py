@@ -296,6 +296,14 @@ def drive(
     max_output_gb: Annotated[
         float, typer.Option(help=_MAX_OUTPUT_HELP, rich_help_panel=_BOUNDS)
     ] = checks.MAX_OUTPUT_GB,
+    view: Annotated[
+        bool,
+        typer.Option(
+            "--view",
+            help="Show the drive live in the browser (http://127.0.0.1:8110/, needs the `view` extra): in real "
+            "time, once the page connects; it stays on screen until Ctrl-C.",
+        ),
+    ] = False,
 ) -> None:
     """Drive DISTANCE metres on the embedded simulator and report error, time and limits."""
     # -- every check, before anything runs or is written -------------------------------------
@@ -355,6 +363,8 @@ def drive(
             checks.need_extra("logs", "--record")
         if learned is not None:
             checks.output_file("--learned", learned, (".toml",))
+        if view:
+            checks.need_extra("view", "--view")
         checks.distinct_outputs({"--plot": plot_path, "--record": record, "--learned": learned})
         work = checks.drive_work(distance, limits, car_model, rate)
         checks.check_work(
@@ -376,6 +386,7 @@ def drive(
         car=car_model, control_rate=rate, limits=limits, latency=assumed, goal=(distance, curvature), seed=seed,
         adapt=adapt,
     ))  # fmt: skip
+    live = _drive_view(limits, f"drive {distance:g} m: {controller} on {car_model.name}") if view else None
     with _recording(recorder), progress as bar:
         if recorder is not None:
             from f110nav.logs.recorder import GoalRecorder
@@ -390,11 +401,13 @@ def drive(
                 limits=limits,
                 control_rate=rate,
                 seed=seed,
-                observer=recorder,
+                observer=recorder if live is None else live.observer(recorder),
                 on_tick=lambda now, _: bar.update(min(now, expected)),
             )
         except ConfigError as error:  # the checks above leave nothing for run_drive to refuse
             _config_error(error)
+    if live is not None:
+        live.finish(result)
     if plot_path is not None:
         plot_note = _write_plot(result, limits, plot_path)
     learned_note = ""
@@ -404,7 +417,9 @@ def drive(
         summary = {"controller": controller, "car": car_model.name, **result.summary()}
         if plot_note.startswith("plot written"):
             summary["plot"] = str(plot_path)
-        print(json.dumps(summary))
+        print(json.dumps(summary), flush=True)
+        if live is not None:
+            live.hold()
         return
     from f110nav.report import summary_table
 
@@ -414,6 +429,8 @@ def drive(
     for note in (plot_note, learned_note):
         if note:
             console.print(note, markup=False, highlight=False)
+    if live is not None:
+        live.hold()
 
 
 def _bounds(max_sim_time: float, max_output_gb: float) -> None:
@@ -1004,6 +1021,85 @@ def sweep(
             f"their rows in {out} carry the error (exit code {SWEEP_FAILED_EXIT})"
         )
         raise typer.Exit(code=SWEEP_FAILED_EXIT)
+
+
+@app.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+def view(
+    ctx: typer.Context,
+    log: Annotated[
+        Path | None,
+        typer.Argument(help="A recorded drive to replay with a time slider (.mcap, a bag, .csv); none: live ROS 2."),
+    ] = None,
+    port: Annotated[
+        int | None, typer.Option(help="Port to serve on (default 8110, or any free one if it is taken; 0: any).")
+    ] = None,
+    host: Annotated[
+        str, typer.Option(help="Address to serve on; anything but 127.0.0.1 exposes the page to the network.")
+    ] = "127.0.0.1",
+    nav_node: Annotated[str, typer.Option(help="Name of the navigation node whose limits to show.")] = "f110nav_nav",
+    wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m].")] = 0.324,
+) -> None:
+    """Watch drives in the browser: live from a ROS 2 graph (`ros nav`, `ros sim`, a car) or a log replayed.
+
+    Extra arguments go to ROS (e.g. --ros-args -r __ns:=/car1).
+    """
+    from rich.markup import escape
+
+    if port is not None and not 0 <= port <= 65535:
+        fail(f"--port must be a whole number in [0, 65535], got {port}")
+    if log is not None and not log.exists():
+        fail(f"LOG {str(log)!r}: no such file or folder")
+    try:
+        from f110nav.view.app import MissingExtraError, exposure_warning, require, serve_log, serve_ros
+
+        require()
+    except MissingExtraError as error:
+        fail(f"f110nav view {error}")
+    warning = exposure_warning(host)
+    if warning:
+        _warn(warning)
+
+    def say(line: str) -> None:
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
+
+    try:
+        if log is not None:
+            from f110nav.view.sources import LogError
+
+            try:
+                serve_log(log, host=host, port=port, say=say)
+            except LogError as error:
+                fail(f"cannot show {log}: {error}")
+        else:
+            try:
+                import rclpy  # noqa: F401
+            except ImportError:
+                fail("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'")
+            serve_ros(host=host, port=port, nav_node=nav_node, wheelbase=wheelbase, args=["f110nav", *ctx.args],
+                      say=say)  # fmt: skip
+    except OSError as error:
+        fail(f"cannot serve the view on {host}:{port}: {error.strerror or error}")
+
+
+def _drive_view(limits: MotionLimits, title: str) -> Any:
+    """`drive --view`: the page, up and waiting for a browser (a one-line error without the extra)."""
+    from rich.markup import escape
+
+    try:
+        from f110nav.view.app import DriveView, MissingExtraError, require
+
+        require()
+    except MissingExtraError as error:
+        fail(f"--view {error}")
+    try:
+        live = DriveView(
+            limits=limits, title=title, host="127.0.0.1", port=None,
+            say=lambda line: err_console.print(line, markup=False, highlight=False, soft_wrap=True),
+        )  # fmt: skip
+    except OSError as error:
+        fail(f"--view cannot serve on 127.0.0.1: {error.strerror or error}")
+    live.wait_for_page(timeout=30.0)
+    return live
 
 
 ros_app = typer.Typer(help="ROS 2 nodes: the navigation node for a car, and the simulator node.", no_args_is_help=True)
