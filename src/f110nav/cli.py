@@ -1043,7 +1043,6 @@ def view(
 
     Extra arguments go to ROS (e.g. --ros-args -r __ns:=/car1).
     """
-    from rich.markup import escape
 
     if port is not None and not 0 <= port <= 65535:
         fail(f"--port must be a whole number in [0, 65535], got {port}")
@@ -1083,7 +1082,6 @@ def view(
 
 def _drive_view(limits: MotionLimits, title: str) -> Any:
     """`drive --view`: the page, up and waiting for a browser (a one-line error without the extra)."""
-    from rich.markup import escape
 
     try:
         from f110nav.view.app import DriveView, MissingExtraError, require
