@@ -118,7 +118,8 @@ def test_shell_snippets_run(index: int, tmp_path: Path) -> None:
         done = sh(line, tmp_path)
         assert done.returncode == 0, (line, done.stderr[-2000:])
         ran += 1
-    assert ran >= 1 or lines == ["./scripts/test.sh"], lines
+    # Only two blocks run wholly elsewhere (see the module's docstring): the suite, and the view.
+    assert ran >= 1 or lines == ["./scripts/test.sh"] or lines[0].endswith("pip install -e '.[view]'"), lines
     if any("identify ex.mcap" in line for line in lines):
         assert "dead time" in (tmp_path / "car.toml").read_text() or (tmp_path / "car.toml").stat().st_size > 100
         assert (tmp_path / "fit.png").read_bytes()[:4] == b"\x89PNG"

@@ -92,13 +92,15 @@ def test_a_signal_mid_drive_leaves_zero_as_the_last_command_30_of_30(observer: O
             assert observer.status is not None and not observer.status.done
             observer.drive.clear()
             at_signal = _x(observer)
+            signalled = time.time()
             nav.send_signal(signal.SIGINT if trial % 3 else signal.SIGTERM)
             assert _exited(observer, nav)
             observer.spin_until(lambda: False, timeout=0.4)  # the car's own stop, and late messages
             out = stop(nav)
             assert nav.returncode == 0, out
             assert observer.drive and observer.drive[-1][1] == 0.0, (trial, observer.drive[-3:])
-            assert abs(_x(observer) - at_signal) <= 0.1, (trial, _x(observer) - at_signal)
+            after = [(round(t - signalled, 3), round(v, 3)) for t, v, _ in observer.drive[-6:]]
+            assert abs(_x(observer) - at_signal) <= 0.1, (trial, _x(observer) - at_signal, after, out[-800:])
     finally:
         if nav is not None:
             stop(nav)

@@ -178,6 +178,12 @@ class CarLearner:
         return self._active
 
     @property
+    def confirmed(self) -> bool:
+        """Does the model in use explain the car to near its noise, on enough data?"""
+        score = self._score_learned if self._active else self._score_told
+        return score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
+
+    @property
     def offset(self) -> float:
         """Dead-time offset [s] to use: the learned one while active, else 0 (the told one)."""
         return float(self._best[0]) if self._active else 0.0
@@ -200,8 +206,7 @@ class CarLearner:
         as slow as the model; then fully. `known`: the told model is certain (identified).
         """
         base = self.loop()
-        confirmed = self._score_learned if self._active else self._score_told
-        if known or (confirmed <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS):
+        if known or self.confirmed:
             return base
         gain, inner = 1.0, base
         if isinstance(base, Scaled):

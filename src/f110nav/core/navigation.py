@@ -600,6 +600,11 @@ class Navigation:
             self._estimator = self._new_estimator()
         return True
 
+    def _unsure_model(self) -> bool:
+        """Is the model in use a learned one, not yet confirmed by the data?"""
+        learner = self._learner
+        return learner is not None and learner.active and not self.model_known and not learner.confirmed
+
     def _lead_loop(self) -> SpeedLoop:
         if self._learner is None:
             return self._loop
@@ -721,6 +726,11 @@ class Navigation:
     def _send(
         self, now: float, velocity: float, phase: Phase, reason: str, position: float, speed: float, target: float
     ) -> DriveCommand:
+        if self._unsure_model() and abs(velocity) > self.limits.max_speed:
+            # A learned model not yet confirmed may be of the wrong kind: a command it leads
+            # past the speed limit with (a slow start from rest it thinks it sees) drives a car
+            # of another kind past the limit. Told models, and confirmed ones, lead fully.
+            velocity = math.copysign(self.limits.max_speed, velocity)
         self._history.record(now + self.latency.actuation, velocity)
         if self._learner is not None:
             self._learner.command(now + self.latency.actuation, velocity)
