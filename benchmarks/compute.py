@@ -5,7 +5,7 @@
    the `real-car` preset; Ruckig's own `update` call is timed in the same process.
 2. Throughput in car-steps per second (one car-step = 5 ms of one simulated car, with its
    controller at 20 Hz): `run_drive` car by car vs the batch engine at N = 1, 100, 10 000 and
-   100 000 cars (f110nav-raw on `ut-automata`, random 0.5-5 m goals), and peak memory
+   100 000 cars (f110nav-raw on `ut-automata-exact`, random 0.5-5 m goals), and peak memory
    (tracemalloc, separate run). Then a 100 000-scenario `f110nav sweep` on 2 worker processes.
 
     python benchmarks/compute.py
@@ -92,10 +92,19 @@ def step_costs(drives: int) -> list[list[str]]:
     car = load_car("real-car")
     samples: dict[str, list[int]] = {}
     ruckig_calls: list[int] = []
-    for name in ("f110nav", "f110nav-raw", "seed-1.1", "seed-1.2", "ruckig"):
+    for name in (
+        "f110nav",
+        "f110nav, adapt=False",
+        "f110nav-raw",
+        "f110nav-raw, adapt=False",
+        "seed-1.1",
+        "seed-1.2",
+        "ruckig",
+    ):
         samples[name] = []
         for seed in range(drives):
-            inner = make_controller(name, car=car, limits=LIMITS, control_rate=RATE)
+            controller, _, fixed = name.partition(", adapt=False")
+            inner = make_controller(controller, car=car, limits=LIMITS, control_rate=RATE, adapt=not fixed)
             if name == "ruckig":
                 timer = TimedRuckig(inner._otg)  # type: ignore[attr-defined]
                 inner._otg = timer  # type: ignore[attr-defined]
@@ -124,7 +133,7 @@ def step_costs(drives: int) -> list[list[str]]:
 
 
 def specs_for(n: int) -> list[DriveSpec]:
-    car = load_car("ut-automata").with_changes(latency=Latency(0.085, 0.085))
+    car = load_car("ut-automata-exact").with_changes(latency=Latency(0.085, 0.085))  # the batch engine's integration
     rng = np.random.default_rng(0)
     return [DriveSpec(float(d), LIMITS, car) for d in rng.uniform(0.5, 5.0, n)]
 
@@ -166,7 +175,7 @@ def main() -> None:
     print(f"## Control step cost (real-car, {args.drives} drives per controller, 20 Hz)\n")
     print(markdown(("controller", "ticks", "median us", "p99 us", "max us", "f110nav median / this"), rows), "\n")
     single = single_throughput(20)
-    print("## Simulator + controller throughput (f110nav-raw, ut-automata, 0.5-5 m goals)\n")
+    print("## Simulator + controller throughput (f110nav-raw, ut-automata-exact, 0.5-5 m goals)\n")
     table = [["run_drive, car by car", "20", f"{single / 1e6:.3f}", "-", "1.0", "-"]]
     for n in (1, 100, 10_000, 100_000):
         if n > args.max_cars:
@@ -183,6 +192,7 @@ def main() -> None:
             "sweep": {"mode": "random", "samples": n, "seed": 1},
             "axes": {
                 "controller": ["f110nav-raw"],
+                "preset": ["ut-automata-exact"],  # the batch engine's integration (ut-automata: car by car)
                 "distance": {"min": -5.0, "max": 5.0},
                 "max_speed": {"min": 0.5, "max": 3.0},
                 "latency_sensor": {"min": 0.0, "max": 0.1},
@@ -195,7 +205,8 @@ def main() -> None:
     elapsed = time.perf_counter() - start
     worst = max(abs(float(r["final_error_m"])) for r in rows_out)  # type: ignore[arg-type]
     print(
-        f"Sweep of {n} random scenarios (f110nav-raw, distance +-5 m, speed limit 0.5-3 m/s, latencies 0-0.1 / "
+        f"Sweep of {n} random scenarios (f110nav-raw on ut-automata-exact, distance +-5 m, speed limit 0.5-3 m/s, "
+        "latencies 0-0.1 / "
         f"0-0.2 s) on 2 worker processes: {elapsed:.1f} s ({n / elapsed:.0f} drives/s); worst |stop error| "
         f"{worst * 1000:.2g} mm."
     )

@@ -15,8 +15,9 @@ The fit is a search over candidate models scored on every horizon of the recent 
 (numpy over candidates x horizons): first a grid of dead times x loop speeds x loop kinds,
 then coordinate refinement of every parameter. The score includes a prior that pulls each
 parameter toward what was told, so what the data cannot show stays as told. The search runs in
-slices of at most `BATCH` candidates, one slice per `step()` call, so a control period never
-carries more than a few milliseconds of it (the ROS node runs it after sending the command).
+slices of at most `BATCH` candidates and `UNITS_PER_SECOND` x period of work, one slice per
+`step()` call, so a control period carries a share of it that does not grow with the control
+rate (at 1 kHz a horizon spans 250 commands: a whole batch took 25-50 ms there).
 
 Guard: learning must never make the car worse than the model it was told. A fitted model is
 used only if it explains the data clearly better than the told one (with the prior's cost
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,12 @@ _REST = (math.log(0.05), 0.0)
 _GAIN = (math.log(0.8), math.log(1.25))
 #: Candidates scored per `step()` call.
 BATCH = 64
+#: Work of one step() per second of control period, in candidates x horizons x command
+#: segments, for control periods shorter than SLICED_BELOW_S (slower rates: one batch a step).
+#: A batch at 40 Hz is up to 64 x 80 x 12; at 1 kHz, where a horizon spans 250 commands, a
+#: slice is 1/25 of that.
+UNITS_PER_SECOND = 64 * 80 * 12 / 0.025
+SLICED_BELOW_S = 0.025
 #: Informative horizons kept (oldest dropped first), fitted on (the newest), and needed for a fit.
 _WINDOW = 240
 _FIT_HORIZONS = 80
@@ -337,6 +344,10 @@ class CarLearner:
         noise_s = noise_s + (0.03 * change * (data[:, 2] - data[:, 0])) ** 2 + (0.001 * np.abs(data[:, 4])) ** 2
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
         problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
+        units, batch = math.inf, BATCH  # one batch of candidates a step
+        if self.period < SLICED_BELOW_S:  # fast rates: slices of the batch, at least 4 segments each
+            units = UNITS_PER_SECOND * self.period
+            batch = int(np.clip(units // (4 * len(data)), 8, BATCH))
         # The told model is scored as told (not through the family, which only approximates a
         # rate limit or an ideal loop): a family member must beat the model itself.
         told_cost = problem.exact_cost(self.told_loop)
@@ -361,9 +372,8 @@ class CarLearner:
         grid.append(centre.copy())  # what is in use competes too: a fit never makes it worse
         candidates = np.clip(np.array(grid), self._lower, self._upper)
         costs = np.empty(len(candidates))
-        for i in range(0, len(candidates), BATCH):
-            costs[i : i + BATCH] = problem.cost(candidates[i : i + BATCH])
-            yield
+        for i in range(0, len(candidates), batch):
+            costs[i : i + batch] = yield from problem.sliced_cost(candidates[i : i + batch], units)
         best = candidates[int(np.argmin(costs))].copy()
         best_cost = float(costs.min())
         # Refinement: each parameter up and down by its step, a half and a quarter of it, the
@@ -395,14 +405,20 @@ class CarLearner:
                         p[k] += sign * size * steps[k]
                         trial.append(p)
             trials = np.clip(np.array(trial), self._lower, self._upper)
-            trial_costs = problem.cost(trials)
+            trial_costs = np.empty(len(trials))
+            for j in range(0, len(trials), batch if math.isfinite(units) else len(trials)):
+                trial_costs[j : j + batch] = yield from problem.sliced_cost(trials[j : j + batch], units)
             i = int(np.argmin(trial_costs))
             if trial_costs[i] < best_cost:
                 best, best_cost = trials[i].copy(), float(trial_costs[i])
             steps *= 0.25
             yield
         n = len(data)
-        current_cost = float(problem.cost(self._best[None, :])[0]) if self._active else told_cost
+        current_cost = told_cost
+        if self._active and math.isfinite(units):
+            current_cost = float((yield from problem.sliced_cost(self._best[None, :], units))[0])
+        elif self._active:
+            current_cost = float(problem.cost(self._best[None, :])[0])
         self._model = None
         self._fitted_on = n
         if told_cost / n > _TOLD_OFF and best_cost < _BETTER * told_cost:
@@ -534,6 +550,18 @@ class _Problem:
 
     def cost(self, candidates: Array) -> Array:
         """Sum of squared normalized horizon errors plus the prior's cost, per candidate."""
+        steps = self.sliced_cost(candidates, math.inf)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as finished:
+                result: Array = finished.value
+                return result
+
+    def sliced_cost(self, candidates: Array, units: float) -> Generator[None, None, Array]:
+        """`cost`, yielding after each `units` of work (candidates x horizons x segments, at
+        least one segment): the slices of `step()`."""
+        per_slice = max(1, int(units // (len(candidates) * len(self.t0)))) if math.isfinite(units) else self.segments
         c = candidates[:, :, None]  # (C, N, 1): broadcast over horizons
         offset = c[:, 0]
         tau_up, ratio, sat, rest, gain = (np.exp(c[:, k]) for k in range(1, _N))
@@ -561,12 +589,15 @@ class _Problem:
             )
             dist = dist + ds
             t = np.maximum(t, stop)
+            if (k + 1) % per_slice == 0 and k + 1 < self.segments:
+                yield
         error_v = (gain * v - self.v0[None, :] - self.dv[None, :]) ** 2 * self.w_v[None, :]
         error_s = (gain * dist - self.ds[None, :]) ** 2 * self.w_s[None, :]
         data_cost = np.sum(error_v + error_s, axis=1)
         prior_cost = np.sum((candidates - self.told[None, :]) ** 2 * self.prior_w[None, :], axis=1)
-        result: Array = data_cost + prior_cost
-        return result
+        total: Array = data_cost + prior_cost
+        yield  # a slice ends with each batch of candidates
+        return total
 
 
 def _first_order_vec(
