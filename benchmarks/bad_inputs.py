@@ -133,8 +133,9 @@ def cases() -> list[Case]:
     add("combinations", "drive", "2", "--learned", "l.toml", "--controller", "seed-1.2")
     add("combinations", "drive", "2", "--plot", "p.png", "--no-plot")
     add("combinations", "drive", "2", "--rate", "400")
-    add("combinations", "drive", "2", "--rate", "900", "--car", "ut-automata-exact")
-    add("combinations", "drive", "2", "--rate", "350", "--car", "ut-automata-exact", "--max-decel", "1")
+    # The law keeps the deceleration limit at every rate (benchmarks/rate_bound.py), so 900 Hz on
+    # the exact plant is a valid drive now; above 1000 Hz is not.
+    add("combinations", "drive", "2", "--rate", "1200", "--car", "ut-automata-exact")
     add("combinations", "drive", "2", "--max-speed", "9")
     add("combinations", "drive", "2", "--drop-rate", "1")
     add("combinations", "drive", "2", "--curvature", "1.5")
@@ -186,7 +187,7 @@ SPECS = {
     "latency_error = {min = 0.0, max = 0.5}\n",
     "s_speed": "[axes]\nmax_speed = [1.0, 20.0]\n",
     "s_rate": "[axes]\ncontrol_rate = [5.0, 20.0]\n",
-    "s_rate_law": '[axes]\npreset = ["ut-automata-exact"]\ncontrol_rate = [900.0]\n',
+    "s_rate_law": '[axes]\npreset = ["ut-automata-exact"]\ncontrol_rate = [1200.0]\n',
     "s_time": "[axes]\ndistance = [10000.0]\nmax_speed = [0.001]\n",
     "s_huge": "[sweep]\nrepeats = 100\n[axes]\n"
     f"distance = [{', '.join(str(0.01 * (i + 1)) for i in range(1000))}]\n"
