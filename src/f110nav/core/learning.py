@@ -406,8 +406,9 @@ class CarLearner:
                         trial.append(p)
             trials = np.clip(np.array(trial), self._lower, self._upper)
             trial_costs = np.empty(len(trials))
-            for j in range(0, len(trials), batch if math.isfinite(units) else len(trials)):
-                trial_costs[j : j + batch] = yield from problem.sliced_cost(trials[j : j + batch], units)
+            chunk = batch if math.isfinite(units) else len(trials)  # slow rates: all trials in one step
+            for j in range(0, len(trials), chunk):
+                trial_costs[j : j + chunk] = yield from problem.sliced_cost(trials[j : j + chunk], units)
             i = int(np.argmin(trial_costs))
             if trial_costs[i] < best_cost:
                 best, best_cost = trials[i].copy(), float(trial_costs[i])
