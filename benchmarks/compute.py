@@ -29,6 +29,7 @@ from f110nav.controllers import make_controller
 from f110nav.core.navigation import Controller, DriveCommand
 from f110nav.sim import load_car, run_drive
 from f110nav.sim.batch import DriveSpec, run_batch
+from f110nav.sim.closed_loop import warmup_ticks
 from f110nav.sweep import parse_spec, plan_chunks, run_local
 from f110nav.sweep.output import markdown
 
@@ -145,8 +146,7 @@ def single_throughput(n: int) -> float:
         nav = make_controller("f110nav-raw", car=spec.car, limits=spec.limits, control_rate=RATE)
         result = run_drive(nav, spec.car, distance=spec.distance, limits=spec.limits, control_rate=RATE)
         period = 1.0 / RATE
-        warm = math.ceil((0.5 + spec.car.latency.sensor + 2.0 / spec.car.odom_rate + spec.car.step) / period)
-        steps += round((result.control.t[-1] + warm * period) / spec.car.step)
+        steps += round((result.control.t[-1] + warmup_ticks(0.5, spec.car, period) * period) / spec.car.step)
     return steps / (time.perf_counter() - start)
 
 

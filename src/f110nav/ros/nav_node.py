@@ -422,10 +422,8 @@ def _make_node(
                     self.get_logger().warning(line)
 
         def _named(self, topic: str, gid: bytes) -> bool:
-            return any(
-                bytes(info.endpoint_gid[:16]) == gid and not info.node_name.startswith("_NODE_NAME_UNKNOWN")
-                for info in self.get_publishers_info_by_topic(topic)
-            )
+            """Does discovery know the node of publisher `gid` yet?"""
+            return self._publisher_name(topic, gid).startswith("node ")
 
         def _publisher_gids(self, topic: str) -> set[bytes]:
             return {bytes(info.endpoint_gid[:16]) for info in self.get_publishers_info_by_topic(topic)}
