@@ -405,10 +405,12 @@ class CarLearner:
                         p[k] += sign * size * steps[k]
                         trial.append(p)
             trials = np.clip(np.array(trial), self._lower, self._upper)
-            trial_costs = np.empty(len(trials))
-            chunk = batch if math.isfinite(units) else len(trials)  # slow rates: all trials in one step
-            for j in range(0, len(trials), chunk):
-                trial_costs[j : j + chunk] = yield from problem.sliced_cost(trials[j : j + chunk], units)
+            if math.isfinite(units):  # fast rates: the trials in slices
+                trial_costs = np.empty(len(trials))
+                for j in range(0, len(trials), batch):
+                    trial_costs[j : j + batch] = yield from problem.sliced_cost(trials[j : j + batch], units)
+            else:  # slow rates: every trial and the round in one step, as before slicing
+                trial_costs = problem.cost(trials)
             i = int(np.argmin(trial_costs))
             if trial_costs[i] < best_cost:
                 best, best_cost = trials[i].copy(), float(trial_costs[i])
