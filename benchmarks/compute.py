@@ -1,8 +1,10 @@
 """Compute cost: microseconds per control step, and simulator throughput single vs batch.
 
-1. us per control step (odometry updates + `run` of one tick; median, p99) of f110nav (with
-   its estimator, and on raw odometry), the course's seeds and Ruckig, in closed-loop drives on
-   the `real-car` preset; Ruckig's own `update` call is timed in the same process.
+1. us per control step of f110nav (with its estimator, and on raw odometry; learning on and
+   off), the course's seeds and Ruckig, in closed-loop drives on the `real-car` preset: the
+   command (odometry updates + `run(learn=False)`: what delays the command) and, apart, the
+   slice of learning `learn()` does after it (the ROS node calls it once the command is out);
+   Ruckig's own `update` call is timed in the same process.
 2. Throughput in car-steps per second (one car-step = 5 ms of one simulated car, with its
    controller at 20 Hz): `run_drive` car by car vs the batch engine at N = 1, 100, 10 000 and
    100 000 cars (f110nav-raw on `ut-automata-exact`, random 0.5-5 m goals), and peak memory
@@ -20,13 +22,13 @@ import math
 import time
 import tracemalloc
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from f110nav import Latency, MotionLimits
 from f110nav.controllers import make_controller
-from f110nav.core.navigation import Controller, DriveCommand
+from f110nav.core.navigation import Controller, DriveCommand, Navigation
 from f110nav.sim import load_car, run_drive
 from f110nav.sim.batch import DriveSpec, run_batch
 from f110nav.sim.closed_loop import warmup_ticks
@@ -40,12 +42,15 @@ RATE = 20.0
 
 
 class Timed:
-    """A controller wrapper that times each tick: the odometry updates before `run`, and `run`."""
+    """A controller wrapper that times each tick: the command (the odometry updates before
+    `run`, and `run` without learning), then the learning slice after it (Navigation only)."""
 
     def __init__(self, inner: Controller) -> None:
         self.inner = inner
         self.ticks_ns: list[int] = []
+        self.learn_ns: list[int] = []
         self._pending = 0
+        self._learns = isinstance(inner, Navigation)
 
     def set_goal(self, distance: float, curvature: float = 0.0) -> None:
         self.inner.set_goal(distance, curvature)
@@ -60,8 +65,17 @@ class Timed:
 
     def run(self, now: float) -> DriveCommand:
         t = time.perf_counter_ns()
-        command = self.inner.run(now)
-        self.ticks_ns.append(self._pending + time.perf_counter_ns() - t)
+        if not self._learns:
+            command = self.inner.run(now)
+            self.ticks_ns.append(self._pending + time.perf_counter_ns() - t)
+            self._pending = 0
+            return command
+        nav = cast(Navigation, self.inner)
+        command = nav.run(now, learn=False)
+        sent = time.perf_counter_ns()
+        nav.learn()
+        self.learn_ns.append(time.perf_counter_ns() - sent)
+        self.ticks_ns.append(self._pending + sent - t)
         self._pending = 0
         return command
 
@@ -88,10 +102,19 @@ class TimedRuckig:
         return result
 
 
+def _stats(ns: list[int]) -> list[str]:
+    """median / p99 / max [us] of tick times in ns ("-" when there are none)."""
+    if not ns:
+        return ["-", "-", "-"]
+    us = np.array(ns) / 1000.0
+    return [f"{np.median(us):.1f}", f"{np.percentile(us, 99):.1f}", f"{us.max():.0f}"]
+
+
 def step_costs(drives: int) -> list[list[str]]:
-    """Rows: controller, ticks, median / p99 / max us per tick, f110nav's median over this one."""
+    """Rows: controller, ticks, command median / p99 / max us, learning slice median / p99 / max
+    us, command + learning median, f110nav's command median over this one's."""
     car = load_car("real-car")
-    samples: dict[str, list[int]] = {}
+    samples: dict[str, tuple[list[int], list[int]]] = {}
     ruckig_calls: list[int] = []
     for name in (
         "f110nav",
@@ -102,9 +125,9 @@ def step_costs(drives: int) -> list[list[str]]:
         "seed-1.2",
         "ruckig",
     ):
-        samples[name] = []
+        samples[name] = ([], [])
+        controller, fixed, _ = name.partition(", adapt=False")
         for seed in range(drives):
-            controller, _, fixed = name.partition(", adapt=False")
             inner = make_controller(controller, car=car, limits=LIMITS, control_rate=RATE, adapt=not fixed)
             if name == "ruckig":
                 timer = TimedRuckig(inner._otg)  # type: ignore[attr-defined]
@@ -112,22 +135,23 @@ def step_costs(drives: int) -> list[list[str]]:
                 ruckig_calls_of_drive = timer.calls_ns
             timed = Timed(inner)
             run_drive(timed, car, distance=0.5 + seed % 5, limits=LIMITS, control_rate=RATE, seed=seed)
-            samples[name] += timed.ticks_ns
+            samples[name][0].extend(timed.ticks_ns)
+            samples[name][1].extend(timed.learn_ns)
             if name == "ruckig":
                 ruckig_calls += ruckig_calls_of_drive
-    samples["(Ruckig's own update call)"] = ruckig_calls
-    ours = float(np.median(samples["f110nav"]))
+    samples["(Ruckig's own update call)"] = (ruckig_calls, [])
+    ours = float(np.median(samples["f110nav"][0]))
     rows = []
-    for name, ns in samples.items():
-        us = np.array(ns) / 1000.0
+    for name, (ns, learn_ns) in samples.items():
+        total = np.array(ns) + (np.array(learn_ns) if learn_ns else 0)
         rows.append(
             [
                 name,
-                str(us.size),
-                f"{np.median(us):.1f}",
-                f"{np.percentile(us, 99):.1f}",
-                f"{us.max():.0f}",
-                f"{ours / 1000.0 / float(np.median(us)):.2f}",
+                str(len(ns)),
+                *_stats(ns),
+                *_stats(learn_ns),
+                f"{np.median(total) / 1000.0:.1f}",
+                f"{ours / float(np.median(ns)):.2f}",
             ]
         )
     return rows
@@ -173,7 +197,19 @@ def main() -> None:
     print("# Compute\n")
     rows = step_costs(args.drives)
     print(f"## Control step cost (real-car, {args.drives} drives per controller, 20 Hz)\n")
-    print(markdown(("controller", "ticks", "median us", "p99 us", "max us", "f110nav median / this"), rows), "\n")
+    header = (
+        "controller",
+        "ticks",
+        "command median us",
+        "p99 us",
+        "max us",
+        "learning median us",
+        "p99 us",
+        "max us",
+        "command + learning median us",
+        "f110nav command median / this",
+    )
+    print(markdown(header, rows), "\n")
     single = single_throughput(20)
     print("## Simulator + controller throughput (f110nav-raw, ut-automata-exact, 0.5-5 m goals)\n")
     table = [["run_drive, car by car", "20", f"{single / 1e6:.3f}", "-", "1.0", "-"]]

@@ -7,8 +7,8 @@ import random
 
 import pytest
 
-from f110nav.core.prediction import TIME_EPS, CommandHistory, SentCommand, predict
-from f110nav.core.speed_loop import Ideal, RateLimited, SpeedLoop
+from f110nav.core.prediction import TIME_EPS, CommandHistory, SentCommand, predict, predict_perturbed
+from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, SpeedLoop
 
 
 def _in_effect_and_after(log: list[tuple[float, float]], time: float) -> list[tuple[float, float]]:
@@ -95,3 +95,27 @@ def test_predict_takes_a_command_from_its_effect_time_and_not_before(loop: Speed
     assert predict(position=0.5, speed=2.0, measured_at=-1.0, until=0.0, history=history, loop=loop) == pytest.approx(
         (2.5, 2.0)
     )
+
+
+@pytest.mark.parametrize(
+    "loop", [RateLimited(3.0), FirstOrder(0.15, 0.1, 6.0), FirstOrder(0.1, 0.3, 4.0, rest_gain=0.3)]
+)
+def test_predict_perturbed_is_two_predictions(loop: SpeedLoop) -> None:
+    """The estimator linearises with predict_perturbed: it must give exactly what two
+    `predict` calls give, before the first command too (each lane holds its own speed)."""
+    rng = random.Random(11)
+    history = CommandHistory(horizon=10.0)
+    for i in range(40):
+        history.record(0.5 + i * 0.05, rng.uniform(-2.0, 2.0))
+    for _ in range(200):
+        start = rng.uniform(0.0, 2.4)
+        until = start + rng.choice([0.0, 0.01, 0.05, rng.uniform(0.0, 0.6)])
+        speed, other = rng.uniform(-2.0, 2.0), rng.uniform(-2.0, 2.0)
+
+        def at(v: float, start: float = start, until: float = until) -> tuple[float, float]:
+            return predict(position=0.3, speed=v, measured_at=start, until=until, history=history, loop=loop)
+
+        lanes = predict_perturbed(
+            position=0.3, speed=speed, perturbed_speed=other, measured_at=start, until=until, history=history, loop=loop
+        )
+        assert lanes == (at(speed), at(other))

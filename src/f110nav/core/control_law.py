@@ -11,7 +11,7 @@ The stop position of a choice v1 is f(v1) = d(v0 -> v1) + B(v1), where d is the 
 period itself under the speed loop and B the discrete braking distance,
 B(v) = T (n v - down n (n + 1) / 2) + n x(down) + x(r), n = floor(v / down), r = v - n down,
 with x the braking excess of the loop (see `SpeedLoop.braking_excess`). f is continuous and
-increasing, so one bisection finds the exact root.
+increasing, so a bracketing root search finds the exact root.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from f110nav.core.limits import MotionLimits
 from f110nav.core.speed_loop import SpeedLoop
 
 _ROOT_STEPS = 64
+#: A stop this close short of the goal [m] ends the root search (far below the 1e-9 m of the grid).
+_STOP_RESIDUAL = 1e-13
 
 
 @dataclass(frozen=True)
@@ -136,16 +138,34 @@ class StepPlan:
                 lo, hi = max(lo, lo_prev), min(hi, hi_prev)
         if lo <= 0.0 <= hi and abs(self.stop_position(v0, 0.0, hold) - remaining) <= snap:
             return 0.0
-        if self.stop_position(v0, hi, hold) <= remaining:
+        f_hi = self.stop_position(v0, hi, hold) - remaining
+        if f_hi <= 0.0:
             return hi
-        if self.stop_position(v0, lo, hold) >= remaining:
+        f_lo = self.stop_position(v0, lo, hold) - remaining
+        if f_lo >= 0.0:
             return lo
+        # Illinois regula falsi on the continuous, increasing f: the bracket keeps f(lo) <= 0 <
+        # f(hi) as bisection's did, in about 10 evaluations instead of 45 (a braking period with
+        # a first-order loop cost milliseconds). It ends on the same width, or on a speed whose
+        # stop lies within _STOP_RESIDUAL short of the goal.
+        side = 0
         for _ in range(_ROOT_STEPS):
-            mid = 0.5 * (lo + hi)
-            if self.stop_position(v0, mid, hold) <= remaining:
-                lo = mid
+            mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+            if not lo < mid < hi:
+                mid = 0.5 * (lo + hi)
+            f_mid = self.stop_position(v0, mid, hold) - remaining
+            if f_mid <= 0.0:
+                lo, f_lo = mid, f_mid
+                if f_mid >= -_STOP_RESIDUAL:
+                    break
+                if side < 0:
+                    f_hi *= 0.5
+                side = -1
             else:
-                hi = mid
+                hi, f_hi = mid, f_mid
+                if side > 0:
+                    f_lo *= 0.5
+                side = 1
             if hi - lo <= 1e-13:
                 break
         return lo

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from f110nav.core.odometry_noise import OdometryNoise
-from f110nav.core.prediction import CommandHistory, predict
+from f110nav.core.prediction import CommandHistory, predict_perturbed
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.errors import ConfigError, validate_fields
 
@@ -342,12 +342,12 @@ class ArcEstimator:
         assert self._t is not None
         dt = max(time - self._t, 0.0)
         s0, v0 = self._s, self._v
-        s1, v1 = predict(position=s0, speed=v0, measured_at=self._t, until=time, history=history, loop=self._loop)
         # Linearise the model in the speed (finite difference): F = [[1, g], [0, phi]].
         eps = 1e-4
-        s_eps, v_eps = predict(
-            position=s0, speed=v0 + eps, measured_at=self._t, until=time, history=history, loop=self._loop
-        )
+        (s1, v1), (s_eps, v_eps) = predict_perturbed(
+            position=s0, speed=v0, perturbed_speed=v0 + eps, measured_at=self._t, until=time,
+            history=history, loop=self._loop,
+        )  # fmt: skip
         g = (s_eps - s1) / eps
         phi = (v_eps - v1) / eps
         pss, psv, pvv = self._pss, self._psv, self._pvv

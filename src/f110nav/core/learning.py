@@ -438,9 +438,12 @@ class CarLearner:
         """Does any model predict a change over (start, end] that the odometry can see? (Not at
         rest, nor at a steady speed that a lagging loop approaches by less than its noise.)"""
         visible = 3.0 * math.sqrt(self.noise.speed_var(v0)) + 0.01 * abs(v0)
-        at_start = [u for t, u in self._commands if t <= start]
-        levels = [u for t, u in self._commands if start < t <= end]
-        levels = [at_start[-1], *levels] if at_start else levels
+        levels = []  # the command in effect at `start` (if known), then those up to `end`
+        for t, u in reversed(self._commands):  # newest first: the window is at the end
+            if t <= end:
+                levels.append(u)
+                if t <= start:
+                    break
         if not levels:
             return False
         return max(abs(u - v0) for u in levels) > visible or max(levels) - min(levels) > visible
@@ -608,33 +611,40 @@ def _first_order_vec(
 ) -> tuple[Array, Array]:
     """`FirstOrder.propagate` over arrays (speeds, commands, durations and parameters
     broadcast): the same segments (saturated slew, exponential, zero crossing, the slow regime
-    below 5 cm/s), as a fixed number of masked passes."""
-    v = np.array(np.broadcast_to(v, np.broadcast_shapes(v.shape, u.shape, dt.shape)), dtype=float)
-    u = np.broadcast_to(u, v.shape)
-    left = np.array(np.broadcast_to(dt, v.shape), dtype=float)
+    below 5 cm/s), as a fixed number of masked passes. Each pass works on the elements still
+    moving only (most finish in the first), so the cost follows the work, not the array."""
+    shape = np.broadcast_shapes(v.shape, u.shape, dt.shape, tau_up.shape, tau_down.shape, sat.shape, rest.shape)
+    out_v = np.array(np.broadcast_to(v, shape), dtype=float)
+    out_d = np.zeros(shape)
+    left_full = np.broadcast_to(dt, shape)
+    moving = left_full > 0.0
+    idx = np.flatnonzero(moving)
+    flat_v, flat_d = out_v.reshape(-1), out_d.reshape(-1)
+    v = flat_v[idx]
+    u, left, tau_up, tau_down, sat, rest = (
+        np.broadcast_to(a, shape)[moving] for a in (u, left_full, tau_up, tau_down, sat, rest)
+    )
+    left = left.astype(float)
     dist = np.zeros_like(v)
     edge = 0.05
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for _ in range(6):
-            act = left > 0.0
-            if not act.any():
+            if idx.size == 0:
                 break
             gap = u - v
-            flat = act & (gap == 0.0)
-            dist = np.where(flat, dist + v * left, dist)
-            left = np.where(flat, 0.0, left)
-            act &= ~flat
+            flat = gap == 0.0
             probe = np.where(v != 0.0, v, gap)
             speeding_up = (gap > 0.0) == (probe > 0.0)
             tau = np.where(speeding_up, tau_up, tau_down)
-            slow = (np.abs(v) < edge) | ((np.abs(v) == edge) & ~speeding_up) | (u * v < 0.0)
-            tau = np.where(slow & (rest < 1.0), tau / rest, tau)
-            # the next speed where the law changes: zero (a crossing), or +-edge (slow regime)
             bound = np.where(u * v < 0.0, 0.0, np.nan)
-            for b in (edge, -edge):
-                between = ((v < b) & (b < u)) | ((u < b) & (b < v))
-                closer = np.isnan(bound) | (np.abs(b - v) < np.abs(bound - v))
-                bound = np.where((rest < 1.0) & between & closer, b, bound)
+            slowed = rest < 1.0
+            if slowed.any():  # a gain from rest: slower near rest, and +-edge ends a segment
+                slow = (np.abs(v) < edge) | ((np.abs(v) == edge) & ~speeding_up) | (u * v < 0.0)
+                tau = np.where(slow & slowed, tau / rest, tau)
+                for b in (edge, -edge):
+                    between = ((v < b) & (b < u)) | ((u < b) & (b < v))
+                    closer = np.isnan(bound) | (np.abs(b - v) < np.abs(bound - v))
+                    bound = np.where(slowed & between & closer, b, bound)
             saturated = np.abs(gap) > sat * tau * (1.0 + 1e-12)
             knee = u - np.copysign(sat * tau, gap)
             end_s = np.where(np.isnan(bound) | (np.abs(knee - v) <= np.abs(bound - v)), knee, bound)
@@ -650,11 +660,18 @@ def _first_order_vec(
             seg = np.where(saturated, seg_s, seg_e)
             v_new = np.where(saturated, v_s, v_e)
             d_new = np.where(saturated, 0.5 * (v + v_s) * seg_s, d_e)
-            v = np.where(act, v_new, v)
-            dist = np.where(act, dist + d_new, dist)
-            left = np.where(act, left - seg, left)
-        rest_left = left > 0.0  # only through floating-point corner cases: finish on the lag
-        decay = np.exp(-left / tau_up)
-        dist = np.where(rest_left, dist + u * left + (v - u) * tau_up * (1.0 - decay), dist)
-        v = np.where(rest_left, u + (v - u) * decay, v)
-    return v, dist
+            v = np.where(flat, v, v_new)
+            dist = np.where(flat, dist + v * left, dist + d_new)
+            left = np.where(flat, 0.0, left - seg)
+            done = ~(left > 0.0)
+            if done.any():
+                flat_v[idx[done]] = v[done]
+                flat_d[idx[done]] = dist[done]
+                keep = ~done
+                idx, v, u, left, dist = idx[keep], v[keep], u[keep], left[keep], dist[keep]
+                tau_up, tau_down, sat, rest = tau_up[keep], tau_down[keep], sat[keep], rest[keep]
+        if idx.size:  # only through floating-point corner cases: finish on the lag
+            decay = np.exp(-left / tau_up)
+            flat_d[idx] = dist + u * left + (v - u) * tau_up * (1.0 - decay)
+            flat_v[idx] = u + (v - u) * decay
+    return out_v, out_d

@@ -229,6 +229,7 @@ class Navigation:
         self._future_warned = False
         self._clock = -math.inf  # s, the newest `run` time
         self._calls: deque[float] = deque(maxlen=9)  # recent `run` times, for the hold time
+        self._hold_cache: tuple[int, float, float, float] | None = None  # calls, newest, period, hold
         self._last_call = -math.inf  # s, the newest `run` (never cleared)
         self._since = math.inf  # s since the `run` before this one
         self._fresh_at = -math.inf  # s, controller time the newest accepted odometry arrived
@@ -552,6 +553,14 @@ class Navigation:
         calls = self._calls
         if len(calls) < 5:
             return self.period
+        key = self._hold_cache
+        if key is not None and key[:3] == (len(calls), calls[-1], self.period):
+            return key[3]  # asked again before the next call (every odometry message asks)
+        hold = self._predict_hold(calls)
+        self._hold_cache = (len(calls), calls[-1], self.period, hold)
+        return hold
+
+    def _predict_hold(self, calls: deque[float]) -> float:
         gaps = [b - a for a, b in itertools.pairwise(calls)]
         steady = max(gaps) - min(gaps) <= 1e-3 * self.period
         if steady:

@@ -93,20 +93,59 @@ def predict(
     Before the first recorded command the car is assumed to hold its measured speed, so a car
     that was already moving when the controller started is predicted correctly.
     """
+    (s, v), _ = _predict_lanes(position, speed, None, measured_at, until, history, loop)
+    return s, v
+
+
+def predict_perturbed(
+    *,
+    position: float,
+    speed: float,
+    perturbed_speed: float,
+    measured_at: float,
+    until: float,
+    history: CommandHistory,
+    loop: SpeedLoop,
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """`predict` from `speed` and from `perturbed_speed` in one walk through the commands:
+    (position, speed) of each, exactly as two `predict` calls give them (the estimator's
+    finite-difference linearisation, at half the cost)."""
+    lanes = _predict_lanes(position, speed, perturbed_speed, measured_at, until, history, loop)
+    assert lanes[1] is not None
+    return lanes[0], lanes[1]
+
+
+def _predict_lanes(
+    position: float,
+    speed: float,
+    other: float | None,
+    measured_at: float,
+    until: float,
+    history: CommandHistory,
+    loop: SpeedLoop,
+) -> tuple[tuple[float, float], tuple[float, float] | None]:
     t, s, v = measured_at, position, speed
-    commands = history.commands_since(measured_at)
-    u = speed
-    for cmd in commands:
+    s2 = position
+    v2 = other if other is not None else 0.0
+    u = speed  # before the first command the car holds its measured speed (each lane its own)
+    u2 = v2
+    for cmd in history.commands_since(measured_at):
         if cmd.effect_time <= t + TIME_EPS:
-            u = cmd.velocity
+            u = u2 = cmd.velocity
             continue
         if cmd.effect_time >= until - TIME_EPS:
             break  # a command taking effect at `until` itself acts after it (left limit)
         v, ds = loop.propagate(v, u, cmd.effect_time - t)
         s += ds
+        if other is not None:
+            v2, ds2 = loop.propagate(v2, u2, cmd.effect_time - t)
+            s2 += ds2
         t = cmd.effect_time
-        u = cmd.velocity
+        u = u2 = cmd.velocity
     if until > t:
         v, ds = loop.propagate(v, u, until - t)
         s += ds
-    return s, v
+        if other is not None:
+            v2, ds2 = loop.propagate(v2, u2, until - t)
+            s2 += ds2
+    return (s, v), ((s2, v2) if other is not None else None)

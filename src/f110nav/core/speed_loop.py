@@ -249,6 +249,14 @@ class FirstOrder(SpeedLoop):
         dist = 0.0
         sat = self.saturation
         slow = self.rest_gain < 1.0
+        gap = u - v
+        if not slow and dt > 0.0 and u * v >= 0.0 and gap != 0.0:
+            # The common case, one exponential segment (no crossing, no slew): the loop below
+            # would take the same steps, at twice the cost on the controller's hot path.
+            tau = self.tau_up if (gap > 0.0) == ((v if v != 0.0 else gap) > 0.0) else self.tau_down
+            if abs(gap) <= sat * tau * (1.0 + 1e-12):
+                decay = math.exp(-dt / tau)
+                return u + (v - u) * decay, u * dt + (v - u) * tau * (1.0 - decay)
         # Segments end where the law changes: saturated slew -> exponential, a zero crossing (up
         # and down constants swap) and, with a rest gain, |v| = rest_speed.
         for _ in range(16):
