@@ -39,7 +39,7 @@ def test_a_sliced_score_is_the_whole_score(monkeypatch: pytest.MonkeyPatch) -> N
     problems = _problems_of_a_drive(monkeypatch, 1000.0)
     assert problems, "the learner never fitted"
     problem = problems[-1]
-    assert problem.segments > 100  # 1 kHz: a horizon spans hundreds of commands
+    assert problem.segments > 40  # 1 kHz: a horizon spans ~50 entries (5 ms each) of 250 commands
     rng = np.random.default_rng(3)
     candidates = problem.told[None, :] + rng.normal(0.0, 0.05, (9, problem.told.size))
     whole = problem.cost(candidates)
@@ -83,3 +83,55 @@ def test_the_vector_loop_moves_as_the_scalar_loop(
         want_v, want_d = loop.propagate(float(speeds[0, k]), float(commands[0, k]), float(durations[0, k]))
         assert v_end[0, k] == pytest.approx(want_v, rel=1e-9, abs=1e-12)
         assert dist[0, k] == pytest.approx(want_d, rel=1e-9, abs=1e-12)
+
+
+def _learner(period: float) -> learning.CarLearner:
+    from f110nav import Latency, RateLimited
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    return learning.CarLearner(RateLimited(9.0), Latency(0.02, 0.02), period, noise=OdometryNoise(0.001, 0.01, 0.001))
+
+
+def test_fast_commands_are_recorded_one_per_five_milliseconds() -> None:
+    """At 1 kHz a horizon spanned 250 commands; the learner keeps one entry per 5 ms, the mean
+    of the commands in it, and a command at the same instant replaces the one before (the car
+    follows the later one). Commands 5 ms apart or more (200 Hz and slower) are all kept."""
+    fast = _learner(0.001)
+    for k in range(12):
+        fast.command(1.0 + 0.001 * k, 0.1 * k)
+    assert [t for t, _ in fast._commands] == pytest.approx([1.0, 1.005, 1.010])
+    assert [u for _, u in fast._commands] == pytest.approx([0.2, 0.7, 1.05])  # means of 0-0.4, 0.5-0.9, 1.0-1.1
+    fast.command(1.0115, 5.0)
+    fast.command(1.0115 + 1e-12, 3.0)  # the same instant: the later command is the one in effect
+    assert fast._commands[-1][1] == pytest.approx((1.0 + 1.1 + 3.0) / 3.0)
+    fast.command(1.020, 2.0)
+    fast.command(1.020, 3.0)
+    assert fast._commands[-1] == (1.020, 3.0)
+    slow = _learner(0.005)
+    for k in range(12):
+        slow.command(1.0 + 0.005 * k, 0.1 * k)
+    assert len(slow._commands) == 12
+
+
+def test_a_controller_called_faster_than_its_period_learns_in_slices(monkeypatch: pytest.MonkeyPatch) -> None:
+    """`ros nav` with trigger:=odometry runs a 20 Hz Navigation on every 1 kHz odometry message:
+    a fit sized for 20 Hz (a whole batch a call) took milliseconds per message and the node
+    fell behind. The learner slices by the measured call interval, not the nominal period."""
+    seen: list[float] = []
+    sliced = learning._Problem.sliced_cost
+
+    def spy(self: Any, candidates: Any, units: float) -> Any:
+        seen.append(units)
+        return sliced(self, candidates, units)
+
+    monkeypatch.setattr(learning._Problem, "sliced_cost", spy)
+    from f110nav.sim import run_drive
+
+    car = exact_ut().with_changes(speed_loop=FirstOrder(0.2, 0.05, 9.0))  # told rate-limited: it will fit
+    for called_at, finite in ((20.0, False), (1000.0, True)):
+        seen.clear()
+        nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=True)
+        result = run_drive(nav, car, distance=1.0, limits=LIMITS, control_rate=called_at)
+        assert seen, "the learner never fitted"
+        assert all(np.isfinite(seen)) if finite else all(np.isinf(seen))
+        assert result.completed and abs(result.final_error_m) < 1e-3

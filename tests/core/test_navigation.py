@@ -257,7 +257,7 @@ class _SlowStartLearner:
     def model(self) -> None:
         return None
 
-    def step(self, *, full: bool) -> bool:
+    def step(self, *, full: bool, interval: float | None = None) -> bool:
         return False
 
     def command(self, *args: object) -> None: ...
@@ -287,7 +287,7 @@ def test_open_loop_corrections_land_on_the_model_exactly(speed_loop: Any, distan
     """The limit-cycle guard's move, played through the speed-loop model, ends at rest on its
     distance: a car whose loop is modelled right lands there whatever its dead time."""
     nav = Navigation(MotionLimits(2.0, 3.0, 3.0), control_rate=20.0, speed_loop=speed_loop, estimator=None)
-    commands = nav._open_loop_move(distance, start_speed)
+    commands = list(nav._open_loop_move(distance, start_speed))
     assert commands and commands[-1] == 0.0
     speed, moved = start_speed, 0.0
     for command in commands:
@@ -296,3 +296,27 @@ def test_open_loop_corrections_land_on_the_model_exactly(speed_loop: Any, distan
         assert abs(speed) <= 2.0 + 1e-9
     rolls_on = nav.speed_loop.propagate(speed, 0.0, 100.0)[1]
     assert moved + rolls_on == pytest.approx(distance, abs=1e-5)
+
+
+def test_the_guards_correction_is_planned_one_command_per_call(monkeypatch: pytest.MonkeyPatch) -> None:
+    """At 1 kHz an open-loop move is 1200 commands: planned whole in one `run` it stalled the
+    node 30 ms. It is planned as it is played, and it is the very same move."""
+    import f110nav.core.control_law as control_law
+    from f110nav.core.navigation import open_loop_move
+
+    nav = Navigation(MotionLimits(1.0, 4.0, 4.0), control_rate=1000.0, estimator=None)
+    whole = open_loop_move(nav._plan, nav.tolerance, 1.0, 0.0, [nav.period])
+    assert len(whole) > 1000
+    calls = 0
+    target_speed = control_law.StepPlan.target_speed
+
+    def counted(self: Any, *args: Any, **kwargs: Any) -> float:
+        nonlocal calls
+        calls += 1
+        return target_speed(self, *args, **kwargs)
+
+    monkeypatch.setattr(control_law.StepPlan, "target_speed", counted)
+    steps = nav._open_loop_move(1.0, 0.0)
+    first = [next(steps), next(steps)]
+    assert calls == 2  # one law step per command played
+    assert first + list(steps) == whole

@@ -17,7 +17,7 @@ then coordinate refinement of every parameter. The score includes a prior that p
 parameter toward what was told, so what the data cannot show stays as told. The search runs in
 slices of at most `BATCH` candidates and `UNITS_PER_SECOND` x period of work, one slice per
 `step()` call, so a control period carries a share of it that does not grow with the control
-rate (at 1 kHz a horizon spans 250 commands: a whole batch took 25-50 ms there).
+rate (at 1 kHz a horizon spanned 250 commands: a whole batch took 25-50 ms there).
 
 Guard: learning must never make the car worse than the model it was told. A fitted model is
 used only if it explains the data clearly better than the told one (with the prior's cost
@@ -31,6 +31,7 @@ import math
 from collections import deque
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +42,7 @@ from f110nav.core.prediction import TIME_EPS, CommandHistory, predict
 from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, Scaled, SpeedLoop
 
 Array = NDArray[np.float64]
+_T = TypeVar("_T")
 
 #: Parameters: dead-time offset [s], ln tau_up, ln (tau_down / tau_up), ln saturation, ln rest_gain,
 #: ln odometry gain. The braking constant is carried as a ratio to the one speeding up: what an
@@ -57,17 +59,25 @@ _REST = (math.log(0.05), 0.0)
 _GAIN = (math.log(0.8), math.log(1.25))
 #: Candidates scored per `step()` call.
 BATCH = 64
-#: Work of one step() per second of control period, in candidates x horizons x command
-#: segments, for control periods shorter than SLICED_BELOW_S (slower rates: one batch a step).
-#: A batch at 40 Hz is up to 64 x 80 x 12; at 1 kHz, where a horizon spans 250 commands, a
-#: slice is 1/25 of that.
-UNITS_PER_SECOND = 64 * 80 * 12 / 0.025
+#: Work of one step() per second of control period, for control periods shorter than
+#: SLICED_BELOW_S (slower rates: one batch a step). A unit is one candidate-horizon pushed
+#: through one command segment (about 0.16 us here): a step gets about a quarter of its period.
+UNITS_PER_SECOND = 1.5e6
 SLICED_BELOW_S = 0.025
+#: What a vectorised pass costs whatever its size, in units (numpy's per-call overhead: about
+#: 130 us for the ~60 array operations of one segment), and one scalar prediction segment.
+_PASS_UNITS = 800
+_SCALAR_UNITS = 20
 #: Informative horizons kept (oldest dropped first), fitted on (the newest), and needed for a fit.
 _WINDOW = 240
 _FIT_HORIZONS = 80
 _QUICK_HORIZONS = 32
 _MIN_HORIZONS = 6
+#: The learner's own record of the car at fast control rates: commands taking effect within this
+#: [s] of the last one recorded are merged into it (their mean; the UT car's own 5 ms tick sees
+#: them so), and horizons end at least this far apart. At 40 Hz neither changes anything; at 1 kHz
+#: a horizon spanned 250 commands and a refit was due every 20 ms, so the fit never ended.
+_RECORD_STEP_S = 0.005
 #: New informative horizons that start a quick refit while driving (a full one starts whenever
 #: the car stands with new data).
 _REFIT_AFTER = 20
@@ -166,10 +176,13 @@ class CarLearner:
         self._horizon = max(latency.total + period, 2.0 * period, 0.05)
         self._recent: deque[tuple[float, float, float]] = deque()  # (time [s], position [m], speed [m/s])
         self._commands: deque[tuple[float, float]] = deque()  # (effect time [s], velocity [m/s])
+        self._merged = 1  # commands averaged into the newest entry of _commands
+        self._last_command = (-math.inf, 0.0)  # the newest command as sent (effect time [s], velocity)
         self._history = CommandHistory(horizon=2.0 * self._horizon + 2.0 * span + 1.0)  # the same, for `predict`
         self._data: deque[tuple[float, float, float, float, float, float]] = deque(maxlen=_WINDOW)
         self._new = 0  # informative horizons since the last fit started
         self._fit: Iterator[None] | None = None
+        self._fit_cadence = period  # [s] how often step() was called when the fit in progress began
         self._best = self._told.copy()  # parameters of the last completed fit
         self._score_told = math.inf
         self._score_learned = math.inf
@@ -249,8 +262,22 @@ class CarLearner:
     def command(self, effect_time: float, velocity: float) -> None:
         """A command was sent that takes effect at `effect_time` [s] (the told frame)."""
         commands = self._commands
+        if commands and effect_time - commands[-1][0] < _RECORD_STEP_S - TIME_EPS:
+            start, mean = commands[-1]
+            last_time, last = self._last_command
+            if effect_time - last_time <= TIME_EPS:  # the same instant: the later command is the one
+                mean += (velocity - last) / self._merged
+            else:  # fast commands: one entry per _RECORD_STEP_S, their mean
+                self._merged += 1
+                mean += (velocity - mean) / self._merged
+            commands[-1] = (start, mean)
+            self._history.replace_last(mean)
+            self._last_command = (effect_time, velocity)
+            return
+        self._last_command = (effect_time, velocity)
         if commands and abs(commands[-1][1] - velocity) <= 1e-9 * (1.0 + abs(velocity)):
             return  # the same command again (to the last bits) changes nothing
+        self._merged = 1
         commands.append((effect_time, velocity))
         self._history.record(effect_time, velocity)
 
@@ -271,6 +298,8 @@ class CarLearner:
             self._commands.popleft()
         if start is None or not self._commands or self._commands[0][0] > start[0] - horizon_back:
             return  # no horizon yet, or commands we did not send were in effect
+        if self._data and time - self._data[-1][2] < _RECORD_STEP_S - TIME_EPS:
+            return  # fast odometry: horizons this far apart carry what the others would
         t0, s0, v0 = start
         if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
             return
@@ -310,13 +339,19 @@ class CarLearner:
         """The odometry jumped or was reset: no horizon may span it."""
         self._recent.clear()
 
-    def step(self, *, full: bool) -> bool:
+    def step(self, *, full: bool, interval: float | None = None) -> bool:
         """Do one slice of fitting (at most BATCH candidates); True when a fit just finished.
 
         full: the car stands, so there is time for the whole search (a grid of dead times x loop
         speeds x kinds, then refinement of every parameter); otherwise a quick one (the dead
         time and the loop's speed, two slices) that can still help the drive under way.
+        interval [s]: how often step() is called, if measured (default: every period).
         """
+        cadence = interval if interval is not None and 0.0 < interval < 0.5 * self.period else self.period
+        if self._fit is not None and cadence < 0.5 * self._fit_cadence:
+            # The calls came much faster since this fit started (a node switched to 1 kHz
+            # odometry): its slices would be too long now. Start over, sliced for this cadence.
+            self._fit, self._new = None, max(self._new, _REFIT_AFTER)
         if self._fit is None:
             enough = len(self._data) >= _MIN_HORIZONS
             # Early on, every few new horizons matter; later a quick refit waits for more.
@@ -324,7 +359,9 @@ class CarLearner:
             if not (enough and (due or (full and self._new > 0))):
                 return False
             self._new = 0
-            self._fit = self._search(full=full)
+            # The slices follow how often step() is really called: a controller run on every
+            # odometry message (ROS trigger:=odometry at 1 kHz) is called far faster than its period.
+            self._fit, self._fit_cadence = self._search(full=full, cadence=cadence), cadence
         try:
             next(self._fit)
         except StopIteration:
@@ -333,7 +370,7 @@ class CarLearner:
         return False
 
     # -- the fit ----------------------------------------------------------------------------------
-    def _search(self, *, full: bool) -> Iterator[None]:
+    def _search(self, *, full: bool, cadence: float) -> Iterator[None]:
         data = np.array(self._data)[-(_FIT_HORIZONS if full else _QUICK_HORIZONS) :]
         commands = np.array(self._commands)
         noise_v = 2.0 * self.noise.speed_var(0.0) + 2.0 * (self.noise.speed_noise * data[:, 5]) ** 2
@@ -345,12 +382,12 @@ class CarLearner:
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
         problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
         units, batch = math.inf, BATCH  # one batch of candidates a step
-        if self.period < SLICED_BELOW_S:  # fast rates: slices of the batch, at least 4 segments each
-            units = UNITS_PER_SECOND * self.period
+        if cadence < SLICED_BELOW_S:  # fast rates: slices of the batch, at least 4 segments each
+            units = UNITS_PER_SECOND * cadence
             batch = int(np.clip(units // (4 * len(data)), 8, BATCH))
         # The told model is scored as told (not through the family, which only approximates a
         # rate limit or an ideal loop): a family member must beat the model itself.
-        told_cost = problem.exact_cost(self.told_loop)
+        told_cost = yield from problem.sliced_exact_cost(self.told_loop, units)
         centre = self._best if self._fitted_on else self._told
         offsets = np.linspace(self._lower[0], self._upper[0], 21 if full else 11)
         grid = []
@@ -541,33 +578,35 @@ class _Problem:
 
     def exact_cost(self, loop: SpeedLoop) -> float:
         """The data cost of `loop` itself at the told dead time (the prior adds nothing there)."""
+        return _run_whole(self.sliced_exact_cost(loop, math.inf))
+
+    def sliced_exact_cost(self, loop: SpeedLoop, units: float) -> Generator[None, None, float]:
+        """`exact_cost`, yielding after each `units` of work (horizons x segments, scalar)."""
         history = CommandHistory(horizon=math.inf)  # every command of the fit, never pruned
         for t, u in zip(self.effect, self.velocity, strict=True):
             history.record(float(t), float(u))
+        per_slice = max(1, int(units // (_SCALAR_UNITS * self.segments))) if math.isfinite(units) else 0
         total = 0.0
-        for t0, v0, t1, dv, ds, w_v, w_s in zip(
-            self.t0, self.v0, self.t1, self.dv, self.ds, self.w_v, self.w_s, strict=True
-        ):
+        rows = zip(self.t0, self.v0, self.t1, self.dv, self.ds, self.w_v, self.w_s, strict=True)
+        for k, (t0, v0, t1, dv, ds, w_v, w_s) in enumerate(rows, start=1):
             s, v = predict(
                 position=0.0, speed=float(v0), measured_at=float(t0), until=float(t1), history=history, loop=loop
             )
             total += (v - v0 - dv) ** 2 * w_v + (s - ds) ** 2 * w_s
+            if per_slice and k % per_slice == 0 and k < len(self.t0):
+                yield
         return float(total)
 
     def cost(self, candidates: Array) -> Array:
         """Sum of squared normalized horizon errors plus the prior's cost, per candidate."""
-        steps = self.sliced_cost(candidates, math.inf)
-        while True:
-            try:
-                next(steps)
-            except StopIteration as finished:
-                result: Array = finished.value
-                return result
+        result: Array = _run_whole(self.sliced_cost(candidates, math.inf))
+        return result
 
     def sliced_cost(self, candidates: Array, units: float) -> Generator[None, None, Array]:
-        """`cost`, yielding after each `units` of work (candidates x horizons x segments, at
-        least one segment): the slices of `step()`."""
-        per_slice = max(1, int(units // (len(candidates) * len(self.t0)))) if math.isfinite(units) else self.segments
+        """`cost`, yielding after each `units` of work (candidates x horizons x segments, plus a
+        pass's own cost; at least one segment): the slices of `step()`."""
+        per_pass = len(candidates) * len(self.t0) + _PASS_UNITS
+        per_slice = max(1, int(units // per_pass)) if math.isfinite(units) else self.segments
         c = candidates[:, :, None]  # (C, N, 1): broadcast over horizons
         offset = c[:, 0]
         tau_up, ratio, sat, rest, gain = (np.exp(c[:, k]) for k in range(1, _N))
@@ -604,6 +643,16 @@ class _Problem:
         total: Array = data_cost + prior_cost
         yield  # a slice ends with each batch of candidates
         return total
+
+
+def _run_whole(steps: Generator[None, None, _T]) -> _T:
+    """What a sliced computation returns, run to its end in one call."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            result: _T = finished.value
+            return result
 
 
 def _first_order_vec(

@@ -11,7 +11,7 @@ import logging
 import math
 import statistics
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol
@@ -250,7 +250,7 @@ class Navigation:
         self._reversals = 0  # sign changes of the command since the goal was set
         self._last_sign = 0
         self._cycle_guard = False  # a limit cycle was seen: correct without feedback from rest
-        self._playback: deque[float] = deque()  # commands of the open-loop move under way
+        self._playback = _Playback()  # commands of the open-loop move under way
         self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
 
     def _new_estimator(self) -> ArcEstimator | None:
@@ -457,7 +457,7 @@ class Navigation:
         it drives."""
         if self._learner is not None:
             resting = self._status.phase in (Phase.DONE, Phase.IDLE, Phase.SETTLE, Phase.NO_ODOMETRY, Phase.STALE)
-            self._learner.step(full=resting)
+            self._learner.step(full=resting, interval=self._hold_time())
 
     def _run(self, now: float) -> DriveCommand:
         now = require_number("now", now, unit="s")
@@ -691,18 +691,18 @@ class Navigation:
                 return self._hold(now, Phase.SETTLE, "limit cycle: coming to rest before a correction", position, speed)
             if abs(to_go) <= self.tolerance:
                 return self._hold(now, Phase.SETTLE, "at rest within tolerance, confirming", position, speed)
-            self._playback.extend(self._open_loop_move(to_go, speed))
+            self._playback.start(self._open_loop_move(to_go, speed))
             if not self._playback:
                 return self._hold(now, Phase.SETTLE, "at rest, correction below resolution", position, speed)
-        velocity = self._playback.popleft()
+        velocity = self._playback.pop()
         return self._send(now, velocity, Phase.CORRECT, "open-loop correction from rest", position, speed, 0.0)
 
-    def _open_loop_move(self, distance: float, speed: float) -> list[float]:
+    def _open_loop_move(self, distance: float, speed: float) -> Iterator[float]:
         """The guard's correction, timed as the calls come (see `_hold_time`)."""
         first = self._hold_time()
         gaps = [b - a for a, b in itertools.pairwise(self._calls)]
         holds = [first, gaps[-1]] if len(gaps) >= 4 and first == gaps[-2] else [first]
-        return open_loop_move(self._plan, self.tolerance, distance, speed, holds)
+        return open_loop_steps(self._plan, self.tolerance, distance, speed, holds)
 
     def _measurement(self) -> tuple[float, float, float, float]:
         """(time [s], position [m], speed [m/s], position std [m]) of the newest state known,
@@ -866,20 +866,51 @@ def open_loop_move(
     rest, in minimum time within the limits: the control law run on the model instead of odometry
     (the limit-cycle guard's correction; `BatchNavigation` uses it too). `holds` [s]: how long
     each command will hold, repeating (calls that alternate 30 / 20 ms); default one period."""
-    loop, moved, commands = plan.loop, 0.0, []
+    return list(open_loop_steps(plan, tolerance, distance, speed, holds))
+
+
+def open_loop_steps(
+    plan: StepPlan, tolerance: float, distance: float, speed: float, holds: Sequence[float] = ()
+) -> Iterator[float]:
+    """`open_loop_move`, one command at a time: a controller called at 1 kHz plays a move of
+    1200 commands, which took 30 ms to plan in one call."""
+    loop, moved = plan.loop, 0.0
     for k in range(round(_LONGEST_MOVE_S / plan.period)):
         hold = holds[k % len(holds)] if holds else plan.period
         target = plan.target_speed(distance - moved, speed, snap=_SNAP * tolerance, hold=hold)
         command = loop.command_for(speed, target, hold)
         if command == 0.0 and speed == 0.0 and target == 0.0:
-            break
-        commands.append(command)
+            return
+        yield command
         speed, step = loop.propagate(speed, command, hold)
         moved += step
         if target == 0.0 and _quiet(loop, plan.period, tolerance, speed, plan.down):
-            commands.append(0.0)
-            break
-    return commands
+            yield 0.0
+            return
+
+
+class _Playback:
+    """The commands of the open-loop move under way, planned one ahead of the one played."""
+
+    def __init__(self) -> None:
+        self._steps: Iterator[float] = iter(())
+        self._next: float | None = None
+
+    def start(self, steps: Iterator[float]) -> None:
+        self._steps = steps
+        self._next = next(steps, None)
+
+    def __bool__(self) -> bool:
+        return self._next is not None
+
+    def pop(self) -> float:
+        value = self._next
+        assert value is not None, "pop() on a finished move"
+        self._next = next(self._steps, None)
+        return value
+
+    def clear(self) -> None:
+        self.start(iter(()))
 
 
 def _quiet(loop: SpeedLoop, period: float, tolerance: float, speed: float, down: float) -> bool:
