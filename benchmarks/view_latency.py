@@ -6,7 +6,11 @@ with `f110nav view` subscribed to the same graph and its page open in headless C
 one more process and the page redraws while the node is measured. While it watches, the
 page measures its own odometry-to-screen latency from the probe's odometry stamps (wall clock).
 
-    python benchmarks/view_latency.py [--rounds N] [ros_latency.py arguments, e.g. --no-pin]
+    python benchmarks/view_latency.py [--rounds N] [--browser-nice N] [ros_latency.py arguments, e.g. --no-pin]
+
+The view server runs at its default priority (`f110nav view --nice 10`); Chromium as a user
+starts it, or niced by `--browser-nice N` (a browser on the car's own computer started with
+`nice -n N`), so both settings can be measured side by side.
 
 Without and with the view alternate, N rounds (default 2), each after waiting for a quiet
 machine (1-minute load average below 1, up to 30 minutes), so a change of load between them
@@ -21,6 +25,7 @@ import random
 import re
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -55,10 +60,37 @@ def wait_for_quiet(max_load: float = 1.0, patience: float = 1800.0) -> float:
     return load
 
 
+def cpu_seconds(pids: set[int]) -> float:
+    """User + system CPU time [s] these processes have used so far (gone ones count 0)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+    return total
+
+
+def chromium_pids() -> set[int]:
+    """Every running Chromium process (browser, renderer, GPU and utility processes)."""
+    found = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                command = (entry / "cmdline").read_bytes().split(b"\0")[0]
+            except OSError:
+                continue
+            if b"chrom" in command or b"headless_shell" in command:
+                found.add(int(entry.name))
+    return found
+
+
 class View:
     """`f110nav view` on the graph, its page open in headless Chromium (as the browser tests)."""
 
-    def __init__(self) -> None:
+    def __init__(self, browser_nice: int = 0) -> None:
         from playwright.sync_api import sync_playwright
 
         self.process = subprocess.Popen(
@@ -69,11 +101,23 @@ class View:
         found = re.search(r"(http://127\.0\.0\.1:\d+/)", self.process.stdout.readline())
         assert found, "the view printed no address"
         self.playwright = sync_playwright().start()
-        self.browser = self.playwright.chromium.launch(executable_path=chromium(), args=CHROMIUM_FLAGS)
+        executable = chromium()
+        if browser_nice:  # Chromium started as `nice -n N chromium ...` (its child processes inherit it)
+            wrapper = Path(tempfile.mkdtemp()) / "chromium-niced"
+            wrapper.write_text(f'#!/bin/sh\nexec nice -n {browser_nice} "{executable}" "$@"\n')
+            wrapper.chmod(0o755)
+            executable = str(wrapper)
+        self.browser = self.playwright.chromium.launch(executable_path=executable, args=CHROMIUM_FLAGS)
         self.page = self.browser.new_page(viewport={"width": 1400, "height": 1000})
         self.page.route("**/*", lambda route: route.continue_() if LOCAL.match(route.request.url) else route.abort())
         self.page.goto(found.group(1))
+        self._chromium = chromium_pids()
         time.sleep(2.0)
+
+    def cpu(self) -> tuple[float, float]:
+        """CPU seconds used so far by the view server and by Chromium (all its processes)."""
+        self._chromium |= chromium_pids()
+        return cpu_seconds({self.process.pid}), cpu_seconds(self._chromium)
 
     def close(self) -> str:
         latency = self.page.evaluate("window.f110view.latency")
@@ -92,18 +136,30 @@ class View:
 def main() -> None:
     rounds = 2
     args = sys.argv[1:]
-    if args[:1] == ["--rounds"]:
-        rounds, args = int(args[1]), args[2:]
+    browser_nice = 0
+    while args[:1] in (["--rounds"], ["--browser-nice"]):
+        if args[0] == "--rounds":
+            rounds = int(args[1])
+        else:
+            browser_nice = int(args[1])
+        args = args[2:]
     for round_ in range(1, rounds + 1):
         print(f"## round {round_}: without the view (load average before: {wait_for_quiet():.2f})", flush=True)
         print(run_benchmark(args), flush=True)
-        print(f"\n## round {round_}: with the view connected (load average before: {wait_for_quiet():.2f})")
-        view = View()
+        niced = f", Chromium at nice {browser_nice}" if browser_nice else ""
+        print(f"\n## round {round_}: with the view connected{niced} (load average before: {wait_for_quiet():.2f})")
+        view = View(browser_nice)
         try:
+            start, (server_0, browser_0) = time.monotonic(), view.cpu()
             table = run_benchmark(args)
+            elapsed, (server_1, browser_1) = time.monotonic() - start, view.cpu()
         finally:
             summary = view.close()
-        print(table + "\n" + summary + f"\nload average after: {os.getloadavg()[0]:.2f}\n", flush=True)
+        usage = (
+            f"CPU while measured ({elapsed:.0f} s): view server {100 * (server_1 - server_0) / elapsed:.1f} % of one "
+            f"CPU, Chromium {100 * (browser_1 - browser_0) / elapsed:.1f} %"
+        )
+        print(table + "\n" + summary + "\n" + usage + f"\nload average after: {os.getloadavg()[0]:.2f}\n", flush=True)
 
 
 if __name__ == "__main__":

@@ -1038,6 +1038,13 @@ def view(
     ] = "127.0.0.1",
     nav_node: Annotated[str, typer.Option(help="Name of the navigation node whose limits to show.")] = "f110nav_nav",
     wheelbase: Annotated[float, typer.Option(help="Wheelbase for /drive steering angles [m].")] = 0.324,
+    nice: Annotated[
+        int,
+        typer.Option(
+            help="Lower the view's CPU priority by this much (0-19; 0 keeps it): the view yields the CPU to the "
+            "car's nodes on the same machine."
+        ),
+    ] = 10,
 ) -> None:
     """Watch drives in the browser: live from a ROS 2 graph (`ros nav`, `ros sim`, a car) or a log replayed.
 
@@ -1046,6 +1053,8 @@ def view(
 
     if port is not None and not 0 <= port <= 65535:
         fail(f"--port must be a whole number in [0, 65535], got {port}")
+    if not 0 <= nice <= 19:
+        fail(f"--nice must be a whole number in [0, 19], got {nice}")
     if log is not None and not log.exists():
         fail(f"LOG {str(log)!r}: no such file or folder")
     try:
@@ -1066,7 +1075,7 @@ def view(
             from f110nav.view.sources import LogError
 
             try:
-                serve_log(log, host=host, port=port, say=say)
+                serve_log(log, host=host, port=port, say=say, nice=nice)
             except LogError as error:
                 fail(f"cannot show {log}: {error}")
         else:
@@ -1075,7 +1084,7 @@ def view(
             except ImportError:
                 fail("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'")
             serve_ros(host=host, port=port, nav_node=nav_node, wheelbase=wheelbase, args=["f110nav", *ctx.args],
-                      say=say)  # fmt: skip
+                      say=say, nice=nice)  # fmt: skip
     except OSError as error:
         fail(f"cannot serve the view on {host}:{port}: {error.strerror or error}")
 

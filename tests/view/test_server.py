@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -109,7 +110,7 @@ def test_a_host_beyond_loopback_is_warned_about(monkeypatch: pytest.MonkeyPatch,
     import f110nav.view.app as view_app
 
     served: list[str] = []
-    monkeypatch.setattr(view_app, "serve_log", lambda path, *, host, port, say: served.append(host))
+    monkeypatch.setattr(view_app, "serve_log", lambda path, *, host, port, say, nice: served.append(host))
     log = tmp_path / "run.csv"
     log.write_text("t_cmd,cmd_velocity,t_odom,odom_x,odom_y,odom_theta,odom_speed\n0,0,0,0,0,0,0\n")
     result = CliRunner().invoke(app, ["view", str(log), "--host", "0.0.0.0"])  # not bound: serve_log is replaced
@@ -129,3 +130,28 @@ def test_without_the_extra_it_says_what_to_install(args: list[str]) -> None:
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install 'f110nav[view]'" in lines[0], out.stderr
+
+
+def test_the_view_yields_the_cpu(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """`view` lowers its own priority (10 by default, --nice N) before its server starts a
+    thread, so a car's nodes on the same machine come first; a value outside 0-19 is refused
+    by name, before anything is served."""
+    import f110nav.view.app as view_app
+
+    log = tmp_path / "run.csv"
+    log.write_text("t_cmd,cmd_velocity,t_odom,odom_x,odom_y,odom_theta,odom_speed\n0,0,0,0,0,0,0\n")
+    code = (
+        "import os, sys\nimport f110nav.view.app as a\nbase = os.nice(0)\n"
+        "def served(*args, **kwargs):\n    print('niceness', os.nice(0) - base)\n    raise SystemExit(0)\n"
+        "a.start_server = served\n"
+        "sys.argv = ['f110nav', 'view', *sys.argv[1:]]\nfrom f110nav.cli import main\nmain()"
+    )
+    base = os.nice(0)
+    for args, expected in (([], 10), (["--nice", "3"], 3), (["--nice", "0"], 0)):
+        out = subprocess.run([sys.executable, "-c", code, str(log), *args], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0 and f"niceness {min(expected, 19 - base)}" in out.stdout, out.stdout + out.stderr
+    served: list[str] = []
+    monkeypatch.setattr(view_app, "start_server", lambda *args, **kwargs: served.append("served"))
+    result = CliRunner().invoke(app, ["view", str(log), "--nice", "20"])
+    assert result.exit_code == 2 and "--nice must be a whole number in [0, 19], got 20" in result.output
+    assert served == [] and os.nice(0) == base

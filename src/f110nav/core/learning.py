@@ -74,9 +74,10 @@ _FIT_HORIZONS = 80
 _QUICK_HORIZONS = 32
 _MIN_HORIZONS = 6
 #: The learner's own record of the car at fast control rates: commands taking effect within this
-#: [s] of the last one recorded are merged into it (their mean; the UT car's own 5 ms tick sees
-#: them so), and horizons end at least this far apart. At 40 Hz neither changes anything; at 1 kHz
-#: a horizon spanned 250 commands and a refit was due every 20 ms, so the fit never ended.
+#: [s] of the last one recorded are merged into it (their mean: what a lagging loop integrates;
+#: the UT car's simulator acts on 5 ms ticks anyway), and horizons end at least this far
+#: apart. At 40 Hz neither changes anything; at 1 kHz a horizon spanned 250 commands and a
+#: refit was due every 20 ms, so the fit never ended.
 _RECORD_STEP_S = 0.005
 #: New informative horizons that start a quick refit while driving (a full one starts whenever
 #: the car stands with new data).

@@ -7,6 +7,7 @@ extra except `require`, which says how to get it.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
@@ -47,6 +48,14 @@ def exposure_warning(host: str) -> str | None:
         f"--host {host}: the view is reachable from other machines on your network, without any "
         "authentication (it only shows, it cannot drive the car); use 127.0.0.1 unless you mean it"
     )
+
+
+def yield_cpu(nice: int) -> None:
+    """Lower this process's CPU priority by `nice` (0 keeps it), before the server's and DDS's
+    threads start (Linux threads inherit it): on the car's computer the control node comes
+    first (on two CPUs the view still costs the node latency: benchmarks/RESULTS.md)."""
+    if nice:
+        os.nice(nice)
 
 
 def start_server(hello: dict[str, Any], *, host: str, port: int | None) -> Any:
@@ -130,11 +139,12 @@ class DriveView:
                 self.server.stop()
 
 
-def serve_log(path: Path, *, host: str, port: int | None, say: Callable[[str], None]) -> None:
+def serve_log(path: Path, *, host: str, port: int | None, say: Callable[[str], None], nice: int = 0) -> None:
     """`view run.mcap`: the whole recording, with a time slider, until Ctrl-C."""
     from f110nav.view.sources import read_log
 
     items, describe = read_log(path)
+    yield_cpu(nice)
     with StopSignals() as signals:
         server = start_server({"mode": "replay", **describe}, host=host, port=port)
         server.hub.publish(items)
@@ -146,10 +156,19 @@ def serve_log(path: Path, *, host: str, port: int | None, say: Callable[[str], N
 
 
 def serve_ros(
-    *, host: str, port: int | None, nav_node: str, wheelbase: float, args: list[str], say: Callable[[str], None]
+    *,
+    host: str,
+    port: int | None,
+    nav_node: str,
+    wheelbase: float,
+    args: list[str],
+    say: Callable[[str], None],
+    nice: int = 0,
 ) -> None:
     """`view`: a live ROS 2 graph, until Ctrl-C."""
     from f110nav.view.ros_source import run_ros_view
+
+    yield_cpu(nice)
 
     with StopSignals() as signals:
         server = start_server({"mode": "live", "source": f"ROS 2 ({nav_node})"}, host=host, port=port)

@@ -263,6 +263,9 @@ let plots = null;
 // it stands then, and the page spends no more CPU than that next to the nodes it watches.
 const MIN_FRAME_MS = 25;
 let lastDraw = -Infinity;
+// The latency figure sorts up to 5000 values: twice a second is enough for a reader.
+const LATENCY_SHOWN_MS = 500;
+let lastLatencyShown = -Infinity;
 
 function frame(now) {
   if (view.dirty && now - lastDraw >= MIN_FRAME_MS - 2) {
@@ -280,6 +283,9 @@ function frame(now) {
     view.pendingLatency = [];
     if (view.latency.length > 5000) view.latency = view.latency.slice(-5000);
     if (view.received.length > 5000) view.received = view.received.slice(-5000);
+  }
+  if (lastLatencyShown < lastDraw && now - lastLatencyShown >= LATENCY_SHOWN_MS) {
+    lastLatencyShown = now; // the newest draws are in it within half a second, also after the last
     showLatency();
   }
   requestAnimationFrame(frame);
