@@ -383,7 +383,7 @@ class CarLearner:
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
         problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
         units, batch = math.inf, BATCH  # one batch of candidates a step
-        if cadence < SLICED_BELOW_S:  # fast rates: slices of the batch, at least 4 segments each
+        if cadence < SLICED_BELOW_S:  # fast rates: the batch in slices of `units` (sliced_cost)
             units = UNITS_PER_SECOND * cadence
             batch = int(np.clip(units // (4 * len(data)), 8, BATCH))
         # The told model is scored as told (not through the family, which only approximates a

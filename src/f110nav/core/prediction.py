@@ -124,6 +124,7 @@ def _predict_lanes(
     history: CommandHistory,
     loop: SpeedLoop,
 ) -> tuple[tuple[float, float], tuple[float, float] | None]:
+    """`predict` from `speed`, and from `other` too unless None, through the same commands."""
     t, s, v = measured_at, position, speed
     s2 = position
     v2 = other if other is not None else 0.0
