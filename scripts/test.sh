@@ -33,4 +33,6 @@ fi
 .venv/bin/ruff check src tests benchmarks
 .venv/bin/ruff format --check src tests benchmarks
 .venv/bin/mypy
-.venv/bin/python -m pytest "$@"
+# Two workers: the DDS and browser tests on one, the rest at the lowest CPU priority on the
+# other (tests/conftest.py); `-n 0` after it runs everything in one process.
+.venv/bin/python -m pytest -n 2 --dist loadgroup "$@"

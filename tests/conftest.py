@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
+
+import pytest
+from hypothesis import settings
 
 from f110nav.ros import PROFILE_VARIABLES, configure_environment
 
@@ -16,3 +20,30 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
 for variable in ("F110NAV_NETWORK", *PROFILE_VARIABLES):
     os.environ.pop(variable, None)
 configure_environment(network=False)
+
+# No unit test is timed (speed lives in benchmarks/): a loaded machine may take its time.
+settings.register_profile("f110nav", deadline=None)
+settings.load_profile("f110nav")
+
+# scripts/test.sh runs the suite on two xdist workers: one gets every test whose timing is part
+# of what it tests (the DDS graph, the browser, the 2 s refusal bound, the benchmark CLI's), the
+# other everything else at the lowest CPU priority, so it only takes the CPU the first leaves
+# idle. Each worker has a DDS domain of its own.
+_TIMED = ("ros", "view", "test_bad_inputs.py", "test_benchmark_cli.py")
+_HERE = Path(__file__).parent
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+if _WORKER is not None:
+    _domain = int(os.environ["ROS_DOMAIN_ID"]) + 1 + int(_WORKER.removeprefix("gw"))
+    os.environ["ROS_DOMAIN_ID"] = str(_domain % 233)  # 0-232: the domains Fast DDS's ports allow
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        timed = Path(item.path).relative_to(_HERE).parts[0] in _TIMED
+        item.add_marker(pytest.mark.xdist_group("dds" if timed else "cpu"))
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    group = item.get_closest_marker("xdist_group")
+    if _WORKER is not None and group is not None and group.args[0] == "cpu" and os.nice(0) < 19:
+        os.nice(19 - os.nice(0))

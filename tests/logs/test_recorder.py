@@ -161,9 +161,9 @@ def test_a_signal_inside_a_message_write_waits_for_the_whole_record(
         assert not _readable(path)
 
 
-def _interrupt(tmp_path: Path, name: str, args: list[str], sig: int, delay: float) -> tuple[int, str, Path]:
+def _interrupt(tmp_path: Path, name: str, args: list[str], sig: int, delay: float) -> tuple[int, str, str, Path]:
     """Start a recording process, signal it `delay` s after its file has its header; exit code,
-    stderr and the file."""
+    stdout, stderr and the file."""
     path = tmp_path / f"{name}.mcap"
     process = subprocess.Popen(
         [sys.executable, "-m", "f110nav.cli", *args, str(path)],
@@ -174,8 +174,8 @@ def _interrupt(tmp_path: Path, name: str, args: list[str], sig: int, delay: floa
         time.sleep(0.01)
     time.sleep(delay)
     process.send_signal(sig)
-    _, err = process.communicate(timeout=30)
-    return process.returncode, err, path
+    out, err = process.communicate(timeout=30)
+    return process.returncode, out, err, path
 
 
 DRIVE = ["drive", "3000", "--max-sim-time", "7000", "--no-plot", "--json", "--record"]  # long: to be interrupted
@@ -188,10 +188,11 @@ def test_ctrl_c_and_sigterm_at_random_times_leave_complete_files(tmp_path: Path)
     rng = random.Random(13)
     runs = [("a", DRIVE, signal.SIGINT), ("b", EXCITE, signal.SIGINT), ("c", DRIVE, signal.SIGTERM)]
     for name, args, sig in runs:
-        code, err, path = _interrupt(tmp_path, name, args, sig, rng.uniform(0.0, 0.4))
+        code, out, err, path = _interrupt(tmp_path, name, args, sig, rng.uniform(0.0, 0.4))
         counts = read_back(path)
-        if code == 0:  # the excitation run may finish first: then nothing was interrupted
-            assert args is EXCITE
+        if code in (0, -sig):  # the excitation run may finish first: then nothing was interrupted
+            # (-sig: the signal came while the interpreter was exiting, its handlers already reset)
+            assert args is EXCITE and "log recorded to" in out, (name, code, out, err)
             continue
         assert code == 128 + sig, (name, code, err)
         assert "recording closed" in err and f"{sum(counts.values())} messages in" in err

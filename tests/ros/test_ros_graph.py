@@ -206,10 +206,12 @@ def test_the_nodes_recording_survives_sigterm_and_sigint_and_replays_bit_for_bit
         nav = start("nav", "--rate", "40", "--record", str(second))
         assert observer.send_goal(3.0)
         assert observer.spin_until(lambda: observer.status.phase == "cruise", timeout=10)
+        observer.spin_until(lambda: False, timeout=0.5)  # half a second of cruising: >= 20 odometry messages
+        assert observer.status.phase == "cruise" and not observer.status.done
         nav.send_signal(signal.SIGINT)
         assert observer.spin_until(lambda: nav.poll() is not None, timeout=10) and nav.returncode == 0
         counts = read_back(second)
-        assert counts["/odom"] > 10 and counts["/nav/goal"] == 1
+        assert counts["/odom"] > 20 and counts["/nav/goal"] == 1
     finally:
         stop(nav)
         stop(sim)

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,10 @@ def _exited(observer: Observer, process: subprocess.Popen[str]) -> bool:
     return observer.spin_until(lambda: process.poll() is not None, timeout=10)
 
 
+def _in_phase(observer: Observer, phase: str) -> bool:
+    return bool(observer.status.phase == phase)
+
+
 def _x(observer: Observer) -> float:
     """The car's true x [m] now."""
     assert observer.pose is not None
@@ -75,25 +80,30 @@ def _travel_since(observer: Observer, start_x: float) -> float:
     return _x(observer) - start_x
 
 
-def test_a_signal_mid_drive_leaves_zero_as_the_last_command_30_of_30(observer: Observer) -> None:
-    """SIGINT or SIGTERM at 30 random moments of a 1 m/s drive (speeding up, cruising, braking):
-    the last command the car's DDS reader gets is exactly 0, and the car stops within 0.1 m of
-    where it was when the signal went out."""
+def test_a_signal_in_every_phase_of_a_drive_leaves_zero_as_the_last_command(observer: Observer) -> None:
+    """SIGINT or SIGTERM while the 1 m/s drive speeds up, cruises (at a random moment) and brakes,
+    three times each: the last command the car's DDS reader gets is exactly 0, and the car stops
+    within 0.1 m of where it was when the signal went out. The phase is the node's own status at
+    the signal, so each of the three moments is really hit."""
     rng = random.Random(12)
     sim = _sim(observer)
     nav: subprocess.Popen[str] | None = None
+    hit: list[str] = []
     try:
-        for trial in range(30):
+        for trial, phase in enumerate(["accelerate", "cruise", "brake"] * 3):
             observer.status = None
             nav = start("nav", "--rate", str(RATE))
             direction = 1.0 if trial % 2 == 0 else -1.0  # back and forth: the car stays near the origin
             assert observer.send_goal(direction * 2.0), stop(nav)
-            observer.spin_until(lambda: False, timeout=rng.uniform(0.05, 2.0))
+            assert observer.spin_until(partial(_in_phase, observer, phase), timeout=10), (trial, phase)
+            if phase == "cruise":
+                observer.spin_until(lambda: False, timeout=rng.uniform(0.0, 1.2))
             assert observer.status is not None and not observer.status.done
+            hit.append(observer.status.phase)
             observer.drive.clear()
             at_signal = _x(observer)
             signalled = time.time()
-            nav.send_signal(signal.SIGINT if trial % 3 else signal.SIGTERM)
+            nav.send_signal(signal.SIGINT if trial % 2 else signal.SIGTERM)
             assert _exited(observer, nav)
             observer.spin_until(lambda: False, timeout=0.4)  # the car's own stop, and late messages
             out = stop(nav)
@@ -105,6 +115,7 @@ def test_a_signal_mid_drive_leaves_zero_as_the_last_command_30_of_30(observer: O
         if nav is not None:
             stop(nav)
         stop(sim)
+    assert hit == ["accelerate", "cruise", "brake"] * 3
 
 
 def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Observer) -> None:
