@@ -6,11 +6,13 @@ with `f110nav view` subscribed to the same graph and its page open in headless C
 one more process and the page redraws while the node is measured. While it watches, the
 page measures its own odometry-to-screen latency from the probe's odometry stamps (wall clock).
 
-    python benchmarks/view_latency.py [--rounds N] [--browser-nice N] [ros_latency.py arguments, e.g. --no-pin]
+    python benchmarks/view_latency.py [--rounds N] [--browser-nice N | --browser-idle] [--view-args "..."]
+        [ros_latency.py arguments, e.g. --no-pin]
 
-The view server runs at its default priority (`f110nav view --nice 10`); Chromium as a user
-starts it, or niced by `--browser-nice N` (a browser on the car's own computer started with
-`nice -n N`), so both settings can be measured side by side.
+The view server runs at its default priority (`f110nav view`: nice 10; other settings with e.g.
+--view-args "--idle" for SCHED_IDLE); Chromium as a user starts it, niced by
+`--browser-nice N` (started with `nice -n N`), or in SCHED_IDLE by `--browser-idle` (started
+with `chrt --idle 0`), so the settings can be measured side by side.
 
 Without and with the view alternate, N rounds (default 2), each after waiting for a quiet
 machine (1-minute load average below 1, up to 30 minutes), so a change of load between them
@@ -90,11 +92,11 @@ def chromium_pids() -> set[int]:
 class View:
     """`f110nav view` on the graph, its page open in headless Chromium (as the browser tests)."""
 
-    def __init__(self, browser_nice: int = 0) -> None:
+    def __init__(self, browser: str = "", view_args: tuple[str, ...] = ()) -> None:
         from playwright.sync_api import sync_playwright
 
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0"],
+            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0", *view_args],
             env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert self.process.stdout is not None
@@ -102,9 +104,9 @@ class View:
         assert found, "the view printed no address"
         self.playwright = sync_playwright().start()
         executable = chromium()
-        if browser_nice:  # Chromium started as `nice -n N chromium ...` (its child processes inherit it)
-            wrapper = Path(tempfile.mkdtemp()) / "chromium-niced"
-            wrapper.write_text(f'#!/bin/sh\nexec nice -n {browser_nice} "{executable}" "$@"\n')
+        if browser:  # `nice -n N chromium ...` or `chrt --idle 0 chromium ...` (its children inherit it)
+            wrapper = Path(tempfile.mkdtemp()) / "chromium-wrapped"
+            wrapper.write_text(f'#!/bin/sh\nexec {browser} "{executable}" "$@"\n')
             wrapper.chmod(0o755)
             executable = str(wrapper)
         self.browser = self.playwright.chromium.launch(executable_path=executable, args=CHROMIUM_FLAGS)
@@ -136,19 +138,26 @@ class View:
 def main() -> None:
     rounds = 2
     args = sys.argv[1:]
-    browser_nice = 0
-    while args[:1] in (["--rounds"], ["--browser-nice"]):
+    browser, shown = "", ""
+    view_args: tuple[str, ...] = ()
+    while args[:1] in (["--rounds"], ["--browser-nice"], ["--browser-idle"], ["--view-args"]):
+        if args[0] == "--browser-idle":
+            browser, shown, args = "chrt --idle 0", ", Chromium in SCHED_IDLE", args[1:]
+            continue
         if args[0] == "--rounds":
             rounds = int(args[1])
+        elif args[0] == "--view-args":
+            view_args = tuple(args[1].split())
         else:
-            browser_nice = int(args[1])
+            browser, shown = f"nice -n {int(args[1])}", f", Chromium at nice {int(args[1])}"
         args = args[2:]
     for round_ in range(1, rounds + 1):
         print(f"## round {round_}: without the view (load average before: {wait_for_quiet():.2f})", flush=True)
         print(run_benchmark(args), flush=True)
-        niced = f", Chromium at nice {browser_nice}" if browser_nice else ""
-        print(f"\n## round {round_}: with the view connected{niced} (load average before: {wait_for_quiet():.2f})")
-        view = View(browser_nice)
+        settings = f" (view {' '.join(view_args)})" if view_args else ""
+        quiet = wait_for_quiet()
+        print(f"\n## round {round_}: with the view connected{settings}{shown} (load average before: {quiet:.2f})")
+        view = View(browser, view_args)
         try:
             start, (server_0, browser_0) = time.monotonic(), view.cpu()
             table = run_benchmark(args)

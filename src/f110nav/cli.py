@@ -1045,6 +1045,13 @@ def view(
             "car's nodes on the same machine."
         ),
     ] = 10,
+    idle: Annotated[
+        bool,
+        typer.Option(
+            help="Run the view in Linux's SCHED_IDLE class: only on CPU time the car's nodes leave (a woken node "
+            "preempts it at once; the page may lag on a busy machine)."
+        ),
+    ] = False,
 ) -> None:
     """Watch drives in the browser: live from a ROS 2 graph (`ros nav`, `ros sim`, a car) or a log replayed.
 
@@ -1075,7 +1082,7 @@ def view(
             from f110nav.view.sources import LogError
 
             try:
-                serve_log(log, host=host, port=port, say=say, nice=nice)
+                serve_log(log, host=host, port=port, say=say, nice=nice, idle=idle, warn=_warn)
             except LogError as error:
                 fail(f"cannot show {log}: {error}")
         else:
@@ -1084,7 +1091,7 @@ def view(
             except ImportError:
                 fail("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'")
             serve_ros(host=host, port=port, nav_node=nav_node, wheelbase=wheelbase, args=["f110nav", *ctx.args],
-                      say=say, nice=nice)  # fmt: skip
+                      say=say, nice=nice, idle=idle, warn=_warn)  # fmt: skip
     except OSError as error:
         fail(f"cannot serve the view on {host}:{port}: {error.strerror or error}")
 

@@ -133,23 +133,32 @@ def test_without_the_extra_it_says_what_to_install(args: list[str]) -> None:
 
 
 def test_the_view_yields_the_cpu(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    """`view` lowers its own priority (10 by default, --nice N) before its server starts a
-    thread, so a car's nodes on the same machine come first; a value outside 0-19 is refused
-    by name, before anything is served."""
+    """`view` lowers its own priority (10 by default, --nice N) and, with --idle, runs in
+    SCHED_IDLE, before its server starts a thread, so a car's nodes on the same machine come
+    first; a value outside 0-19 is refused by name, before anything is served."""
     import f110nav.view.app as view_app
 
     log = tmp_path / "run.csv"
     log.write_text("t_cmd,cmd_velocity,t_odom,odom_x,odom_y,odom_theta,odom_speed\n0,0,0,0,0,0,0\n")
     code = (
         "import os, sys\nimport f110nav.view.app as a\nbase = os.nice(0)\n"
-        "def served(*args, **kwargs):\n    print('niceness', os.nice(0) - base)\n    raise SystemExit(0)\n"
+        "def served(*args, **kwargs):\n"
+        "    print('niceness', os.nice(0) - base, 'idle', os.sched_getscheduler(0) == os.SCHED_IDLE)\n"
+        "    raise SystemExit(0)\n"
         "a.start_server = served\n"
         "sys.argv = ['f110nav', 'view', *sys.argv[1:]]\nfrom f110nav.cli import main\nmain()"
     )
     base = os.nice(0)
-    for args, expected in (([], 10), (["--nice", "3"], 3), (["--nice", "0"], 0)):
+    cases: tuple[tuple[list[str], int, bool], ...] = (
+        ([], 10, False),
+        (["--nice", "3", "--idle"], 3, True),
+        (["--nice", "0", "--no-idle"], 0, False),
+    )
+    for args, expected, idle in cases:
         out = subprocess.run([sys.executable, "-c", code, str(log), *args], capture_output=True, text=True, timeout=60)
-        assert out.returncode == 0 and f"niceness {min(expected, 19 - base)}" in out.stdout, out.stdout + out.stderr
+        shown = f"niceness {min(expected, 19 - base)} idle {idle}"
+        assert out.returncode == 0 and shown in out.stdout, out.stdout + out.stderr
+    assert os.sched_getscheduler(0) != os.SCHED_IDLE  # the test's own process is untouched
     served: list[str] = []
     monkeypatch.setattr(view_app, "start_server", lambda *args, **kwargs: served.append("served"))
     result = CliRunner().invoke(app, ["view", str(log), "--nice", "20"])

@@ -50,12 +50,28 @@ def exposure_warning(host: str) -> str | None:
     )
 
 
-def yield_cpu(nice: int) -> None:
-    """Lower this process's CPU priority by `nice` (0 keeps it), before the server's and DDS's
-    threads start (Linux threads inherit it): on the car's computer the control node comes
-    first (on two CPUs the view still costs the node latency: benchmarks/RESULTS.md)."""
+def yield_cpu(nice: int, idle: bool = False) -> str | None:
+    """Lower this process's CPU priority by `nice` (0 keeps it) and, with `idle`, put it in
+    Linux's SCHED_IDLE class (it then runs only on CPU time no normal process wants: a node
+    woken by a message preempts it at once, where a niced view still delays it), before the
+    server's and DDS's threads start (threads inherit both). A warning if `idle` cannot be had."""
     if nice:
         os.nice(nice)
+    if not idle:
+        return None
+    if not hasattr(os, "sched_setscheduler"):
+        return "--idle needs Linux's SCHED_IDLE; the view runs at its niceness only"
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except OSError as error:
+        return f"--idle: SCHED_IDLE refused ({error.strerror}); the view runs at its niceness only"
+    return None
+
+
+def _yield(warn: Callable[[str], None], nice: int, idle: bool) -> None:
+    warning = yield_cpu(nice, idle)
+    if warning:
+        warn(warning)
 
 
 def start_server(hello: dict[str, Any], *, host: str, port: int | None) -> Any:
@@ -139,12 +155,21 @@ class DriveView:
                 self.server.stop()
 
 
-def serve_log(path: Path, *, host: str, port: int | None, say: Callable[[str], None], nice: int = 0) -> None:
+def serve_log(
+    path: Path,
+    *,
+    host: str,
+    port: int | None,
+    say: Callable[[str], None],
+    nice: int = 0,
+    idle: bool = False,
+    warn: Callable[[str], None] = print,
+) -> None:
     """`view run.mcap`: the whole recording, with a time slider, until Ctrl-C."""
     from f110nav.view.sources import read_log
 
     items, describe = read_log(path)
-    yield_cpu(nice)
+    _yield(warn, nice, idle)
     with StopSignals() as signals:
         server = start_server({"mode": "replay", **describe}, host=host, port=port)
         server.hub.publish(items)
@@ -164,11 +189,13 @@ def serve_ros(
     args: list[str],
     say: Callable[[str], None],
     nice: int = 0,
+    idle: bool = False,
+    warn: Callable[[str], None] = print,
 ) -> None:
     """`view`: a live ROS 2 graph, until Ctrl-C."""
     from f110nav.view.ros_source import run_ros_view
 
-    yield_cpu(nice)
+    _yield(warn, nice, idle)
 
     with StopSignals() as signals:
         server = start_server({"mode": "live", "source": f"ROS 2 ({nav_node})"}, host=host, port=port)
