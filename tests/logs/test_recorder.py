@@ -162,15 +162,16 @@ def test_a_signal_inside_a_message_write_waits_for_the_whole_record(
 
 
 def _interrupt(tmp_path: Path, name: str, args: list[str], sig: int, delay: float) -> tuple[int, str, str, Path]:
-    """Start a recording process, signal it `delay` s after its file has its header; exit code,
-    stdout, stderr and the file."""
+    """Start a recording process, signal it `delay` s after its file has its header and a few
+    dozen messages (however slowly a loaded machine runs it); exit code, stdout, stderr and the
+    file."""
     path = tmp_path / f"{name}.mcap"
     process = subprocess.Popen(
         [sys.executable, "-m", "f110nav.cli", *args, str(path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )  # fmt: skip
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 2000):
+    while time.monotonic() < deadline and (not path.exists() or path.stat().st_size < 20_000):
         time.sleep(0.01)
     time.sleep(delay)
     process.send_signal(sig)

@@ -110,7 +110,7 @@ def test_a_host_beyond_loopback_is_warned_about(monkeypatch: pytest.MonkeyPatch,
     import f110nav.view.app as view_app
 
     served: list[str] = []
-    monkeypatch.setattr(view_app, "serve_log", lambda path, *, host, port, say, nice: served.append(host))
+    monkeypatch.setattr(view_app, "serve_log", lambda path, *, host, **_: served.append(host))
     log = tmp_path / "run.csv"
     log.write_text("t_cmd,cmd_velocity,t_odom,odom_x,odom_y,odom_theta,odom_speed\n0,0,0,0,0,0,0\n")
     result = CliRunner().invoke(app, ["view", str(log), "--host", "0.0.0.0"])  # not bound: serve_log is replaced
