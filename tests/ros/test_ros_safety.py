@@ -5,6 +5,7 @@ odometry publisher."""
 from __future__ import annotations
 
 import itertools
+import math
 import random
 import signal
 import subprocess
@@ -151,10 +152,11 @@ def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Obse
             "tolerance": 0.0008, "odom_timeout": 0.3, "speed_loop_accel": 10.0, "actuation_latency": 0.002,
             "wheelbase": 0.33, "max_curvature": 0.9,
         }  # fmt: skip
-        lowered = time.time()
+        lowered = math.inf
         for name, value in changes.items():
             results = params.set(**{name: value})
             assert results[0].successful, (name, results[0].reason)
+            lowered = min(lowered, time.time())  # the node has the new speed limit once it answered
         for name in STARTUP_ONLY:
             results = params.set(**{name: "/elsewhere"})
             assert not results[0].successful and name in results[0].reason and "start-up" in results[0].reason
@@ -173,8 +175,8 @@ def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Obse
         assert max(rates) <= 4.0 * 1.05
         assert abs(speeds[-1]) == 0.0
         # Down to the new limit at the new deceleration (3 m/s^2), give or take two periods.
-        late = [v for t, v, _ in observer.drive if t > lowered + 0.4 / 3.0 + 2.0 / RATE]
-        assert all(abs(v) <= 0.6 + 1e-6 for v in late)  # float32 on the wire
+        late = [(round(t - lowered, 3), v) for t, v, _ in observer.drive if t > lowered + 0.4 / 3.0 + 2.0 / RATE]
+        assert all(abs(v) <= 0.6 + 1e-6 for _, v in late), late[:8]  # float32 on the wire
     finally:
         stop(nav)
         stop(sim)
