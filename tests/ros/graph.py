@@ -110,3 +110,19 @@ class Observer:
 
     def close(self) -> None:
         self.node.destroy_node()
+
+
+def parameter_client(observer: Observer, node: str = "f110nav_nav") -> Any:
+    """A SetParameters client of `node` that has had an answer. A service can be "available"
+    before its answers can reach the client (DDS matches the request and the response topics
+    apart; on a loaded machine the first answer can be lost): an empty request, repeated until
+    answered, before any that is tested."""
+    from rcl_interfaces.srv import SetParameters
+
+    client = observer.node.create_client(SetParameters, f"/{node}/set_parameters")
+    assert client.wait_for_service(timeout_sec=15), f"/{node}/set_parameters never appeared"
+    for _ in range(8):
+        future = client.call_async(SetParameters.Request(parameters=[]))
+        if observer.spin_until(future.done, timeout=2):
+            return client
+    raise AssertionError(f"/{node}/set_parameters never answered an empty request")

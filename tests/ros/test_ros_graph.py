@@ -19,7 +19,7 @@ pytest.importorskip("f110nav_msgs.msg", reason="interfaces not built: scripts/te
 import amrl_msgs.msg
 import f110nav_msgs.msg
 
-from tests.ros.graph import ENV, Observer, start, stop
+from tests.ros.graph import ENV, Observer, parameter_client, start, stop
 
 
 def seconds_to_zero_after_killing(observer: Observer, sim: subprocess.Popen[str]) -> float:
@@ -132,8 +132,7 @@ def test_bad_parameters_and_malformed_goals_are_rejected_while_driving(observer:
     assert observer.spin_until(lambda: observer.pose is not None, timeout=20), stop(sim)
     nav = start("nav", "--goal", "1.0", "--rate", "40")
     try:
-        client = observer.node.create_client(SetParameters, "/f110nav_nav/set_parameters")
-        assert client.wait_for_service(timeout_sec=10)
+        client = parameter_client(observer)
         bad = Parameter(name="max_speed", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0))
         future = client.call_async(SetParameters.Request(parameters=[bad]))
         assert observer.spin_until(future.done, timeout=5)

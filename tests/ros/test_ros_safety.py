@@ -26,7 +26,7 @@ from rcl_interfaces.srv import SetParameters
 
 from f110nav.ros.nav_node import AT_REST, STARTUP_ONLY, NavSettings
 from f110nav.sim import load_car
-from tests.ros.graph import ENV, Observer, start, stop
+from tests.ros.graph import ENV, Observer, parameter_client, start, stop
 
 RATE = 40.0
 
@@ -52,8 +52,7 @@ class _Parameters:
 
     def __init__(self, observer: Observer) -> None:
         self.observer = observer
-        self.client = observer.node.create_client(SetParameters, "/f110nav_nav/set_parameters")
-        assert self.client.wait_for_service(timeout_sec=15)
+        self.client = parameter_client(observer)
 
     def set(self, **values: object) -> list[Any]:
         request = SetParameters.Request(parameters=[Parameter(name=k, value=_value(v)) for k, v in values.items()])
