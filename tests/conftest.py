@@ -27,8 +27,9 @@ settings.load_profile("f110nav")
 
 # scripts/test.sh runs the suite on two xdist workers: one gets every test whose timing is part
 # of what it tests (the DDS graph, the browser, the 2 s refusal bound, the benchmark CLI's), the
-# other everything else at the lowest CPU priority, so it only takes the CPU the first leaves
-# idle. Each worker has a DDS domain of its own.
+# other everything else at the lowest CPU priority (nice 19 and SCHED_IDLE, inherited by what
+# its tests start), so it only takes the CPU the first leaves idle and yields it the moment a
+# node wakes. Each worker has a DDS domain of its own.
 _TIMED = ("ros", "view", "test_bad_inputs.py", "test_benchmark_cli.py")
 _HERE = Path(__file__).parent
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
@@ -45,5 +46,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
     group = item.get_closest_marker("xdist_group")
-    if _WORKER is not None and group is not None and group.args[0] == "cpu" and os.nice(0) < 19:
-        os.nice(19 - os.nice(0))
+    if _WORKER is None or group is None or group.args[0] != "cpu" or os.nice(0) == 19:
+        return
+    os.nice(19 - os.nice(0))
+    if hasattr(os, "sched_setscheduler"):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))

@@ -238,6 +238,13 @@ def test_a_car_clock_5_s_off_never_moves_the_car(observer: Observer, tmp_path: P
     try:
         x0 = _x(observer)
         assert observer.send_goal(2.0)
+        # The node has heard the car (on a loaded machine DDS can take seconds to match the two):
+        # refused as future-stamped, or stale.
+        if skew > 0:
+            heard = observer.spin_until(lambda: observer.status.rejected_odometry > 0, timeout=15)
+        else:
+            heard = observer.spin_until(lambda: observer.status.phase == "stale", timeout=15)
+        assert heard, observer.status
         observer.spin_until(lambda: False, timeout=2.0)
         assert observer.drive and all(v == 0.0 for _, v, _ in observer.drive)
         assert abs(_x(observer) - x0) <= 1e-6
