@@ -21,15 +21,18 @@ for variable in ("F110NAV_NETWORK", *PROFILE_VARIABLES):
     os.environ.pop(variable, None)
 configure_environment(network=False)
 
-# No unit test is timed (speed lives in benchmarks/): a loaded machine may take its time.
-settings.register_profile("f110nav", deadline=None)
+# No unit test is timed (speed lives in benchmarks/): a loaded machine may take its time. The
+# random cases are the same in every run (a fixed seed, as Ruckig's randomized tests use), so a
+# run's verdict is the code's, not the draw's; F110NAV_EXPLORE=1 draws new ones (a failure
+# prints the case to add as an explicit regression).
+settings.register_profile("f110nav", deadline=None, derandomize=os.environ.get("F110NAV_EXPLORE") != "1")
 settings.load_profile("f110nav")
 
 # scripts/test.sh runs the suite on two xdist workers: one gets every test whose timing is part
 # of what it tests (the DDS graph, the browser, the 2 s refusal bound, the benchmark CLI's), the
-# other everything else at the lowest CPU priority (nice 19 and SCHED_IDLE, inherited by what
-# its tests start), so it only takes the CPU the first leaves idle and yields it the moment a
-# node wakes. Each worker has a DDS domain of its own.
+# other everything else at the lowest CPU priority (nice 19, inherited by what its tests start),
+# so it mostly takes the CPU the first leaves idle (SCHED_IDLE starved it: 10 min instead of 5).
+# Each worker has a DDS domain of its own.
 _TIMED = ("ros", "view", "test_bad_inputs.py", "test_benchmark_cli.py")
 _HERE = Path(__file__).parent
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
@@ -49,5 +52,3 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     if _WORKER is None or group is None or group.args[0] != "cpu" or os.nice(0) == 19:
         return
     os.nice(19 - os.nice(0))
-    if hasattr(os, "sched_setscheduler"):
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -113,6 +114,24 @@ def mismatched_cars(draw: st.DrawFn) -> tuple[CarModel, SpeedLoop, Latency, floa
 def test_a_car_the_controller_was_not_told_about_is_never_run_away_nor_falsely_done(
     case: tuple[CarModel, SpeedLoop, Latency, float, float, float, int],
 ) -> None:
+    _never_run_away_nor_falsely_done(case)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 11, open: a loop that brakes 5x slower than it speeds up, told rate-limited, is still "
+    "correcting at the time limit (2.6 mm off, 0.12 m/s); found by a random draw of the test above",
+)
+def test_a_loop_braking_five_times_slower_than_it_speeds_up_settles_in_time() -> None:
+    truth = FirstOrder(tau_up=0.058760877513776524, tau_down=0.2942157885038661, saturation=7.25)
+    car = load_car("ut-automata-exact").with_changes(
+        speed_loop=truth, latency=Latency(0.04395516771094751, 0.04513280027623912)
+    )
+    told_latency = Latency(0.05484703029434811, 0.05779992590651474)
+    _never_run_away_nor_falsely_done((car, RateLimited(9.0), told_latency, 40.0, 0.5818776811113434, 0.01, 0))
+
+
+def _never_run_away_nor_falsely_done(case: tuple[CarModel, SpeedLoop, Latency, float, float, float, int]) -> None:
     car, told, told_latency, rate, distance, quantum, seed = case
     limits = MotionLimits(max_speed=2.0, max_accel=4.0, max_decel=4.0)
     nav = Navigation(limits, told_latency, rate, speed_loop=told.with_max_command(car.max_speed))
