@@ -34,5 +34,9 @@ fi
 .venv/bin/ruff format --check src tests benchmarks
 .venv/bin/mypy
 # Two workers: the DDS and browser tests on one, the rest at the lowest CPU priority on the
-# other (tests/conftest.py); `-n 0` after it runs everything in one process.
-.venv/bin/python -m pytest -n 2 --dist loadgroup "$@"
+# other (tests/conftest.py); `-n 0` after it runs them in one process. Then the tests marked
+# `alone` (the page's latency bound, measured on a machine doing nothing else), by themselves.
+.venv/bin/python -m pytest -n 2 --dist loadgroup -m "not alone" "$@"
+status=0
+.venv/bin/python -m pytest -m alone "$@" || status=$?
+[ "$status" -eq 0 ] || [ "$status" -eq 5 ]  # 5: the arguments selected none of them

@@ -61,6 +61,7 @@ def last_plot_point(page: Any, plot: str, series: int) -> Any:
     )
 
 
+@pytest.mark.alone  # asserts the page latency bound (p95 <= 100 ms)
 def test_drive_view_shows_the_drive_live_and_keeps_it_on_screen(browser: Browser, tmp_path: Path) -> None:
     record = tmp_path / "run.mcap"
     drive = f110nav(

@@ -25,6 +25,7 @@ def observer() -> Iterator[Observer]:
     obs.close()
 
 
+@pytest.mark.alone  # asserts the page latency bound (p95 <= 100 ms)
 def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
     browser: Browser, observer: Observer, tmp_path: Path
 ) -> None:
