@@ -70,6 +70,11 @@ def _in_phase(observer: Observer, phase: str) -> bool:
     return bool(observer.status.phase == phase)
 
 
+def _cruising(observer: Observer) -> bool:
+    """At the 1 m/s speed limit, as the node predicts, and not done."""
+    return bool(abs(observer.status.predicted_speed) >= 0.95 and not observer.status.done)
+
+
 def _x(observer: Observer) -> float:
     """The car's true x [m] now."""
     assert observer.pose is not None
@@ -83,8 +88,8 @@ def _travel_since(observer: Observer, start_x: float) -> float:
 def test_a_signal_in_every_phase_of_a_drive_leaves_zero_as_the_last_command(observer: Observer) -> None:
     """SIGINT or SIGTERM while the 1 m/s drive speeds up, cruises (at a random moment) and brakes,
     three times each: the last command the car's DDS reader gets is exactly 0, and the car stops
-    within 0.1 m of where it was when the signal went out. The phase is the node's own status at
-    the signal, so each of the three moments is really hit."""
+    within 0.1 m of where it was when the signal went out. The moment is the node's own status
+    at the signal (its phase; cruising: its predicted speed at the limit), so each is really hit."""
     rng = random.Random(12)
     sim = _sim(observer)
     nav: subprocess.Popen[str] | None = None
@@ -95,11 +100,14 @@ def test_a_signal_in_every_phase_of_a_drive_leaves_zero_as_the_last_command(obse
             nav = start("nav", "--rate", str(RATE))
             direction = 1.0 if trial % 2 == 0 else -1.0  # back and forth: the car stays near the origin
             assert observer.send_goal(direction * 2.0), stop(nav)
-            assert observer.spin_until(partial(_in_phase, observer, phase), timeout=10), (trial, phase)
-            if phase == "cruise":
-                observer.spin_until(lambda: False, timeout=rng.uniform(0.0, 1.2))
+            if phase == "cruise":  # at the 1 m/s limit (the law may brake or add a hair there: by speed)
+                assert observer.spin_until(partial(_cruising, observer), timeout=10), (trial, phase)
+                observer.spin_until(lambda: False, timeout=rng.uniform(0.0, 0.8))
+                hit.append("cruise" if _cruising(observer) else observer.status.phase)
+            else:
+                assert observer.spin_until(partial(_in_phase, observer, phase), timeout=10), (trial, phase)
+                hit.append(observer.status.phase)
             assert observer.status is not None and not observer.status.done
-            hit.append(observer.status.phase)
             observer.drive.clear()
             at_signal = _x(observer)
             signalled = time.time()
@@ -115,9 +123,7 @@ def test_a_signal_in_every_phase_of_a_drive_leaves_zero_as_the_last_command(obse
         if nav is not None:
             stop(nav)
         stop(sim)
-    # At cruise speed the law may brake a hair for a period (the status then says "brake"): the
-    # cruise trials count if they were mid-drive; every phase must have been hit.
-    assert hit[0::3] == ["accelerate"] * 3 and hit[2::3] == ["brake"] * 3 and "cruise" in hit[1::3], hit
+    assert hit == ["accelerate", "cruise", "brake"] * 3, hit
 
 
 def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Observer) -> None:
