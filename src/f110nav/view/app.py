@@ -50,28 +50,22 @@ def exposure_warning(host: str) -> str | None:
     )
 
 
-def yield_cpu(nice: int, idle: bool = False) -> str | None:
+def yield_cpu(nice: int, idle: bool, warn: Callable[[str], None]) -> None:
     """Lower this process's CPU priority by `nice` (0 keeps it) and, with `idle`, put it in
     Linux's SCHED_IDLE class (it then runs only on CPU time no normal process wants: a node
     woken by a message preempts it at once, where a niced view still delays it), before the
-    server's and DDS's threads start (threads inherit both). A warning if `idle` cannot be had."""
+    server's and DDS's threads start (threads inherit both); `warn` if `idle` cannot be had."""
     if nice:
         os.nice(nice)
     if not idle:
-        return None
+        return
     if not hasattr(os, "sched_setscheduler"):
-        return "--idle needs Linux's SCHED_IDLE; the view runs at its niceness only"
+        warn("--idle needs Linux's SCHED_IDLE; the view runs at its niceness only")
+        return
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except OSError as error:
-        return f"--idle: SCHED_IDLE refused ({error.strerror}); the view runs at its niceness only"
-    return None
-
-
-def _yield(warn: Callable[[str], None], nice: int, idle: bool) -> None:
-    warning = yield_cpu(nice, idle)
-    if warning:
-        warn(warning)
+        warn(f"--idle: SCHED_IDLE refused ({error.strerror}); the view runs at its niceness only")
 
 
 def start_server(hello: dict[str, Any], *, host: str, port: int | None) -> Any:
@@ -169,7 +163,7 @@ def serve_log(
     from f110nav.view.sources import read_log
 
     items, describe = read_log(path)
-    _yield(warn, nice, idle)
+    yield_cpu(nice, idle, warn)
     with StopSignals() as signals:
         server = start_server({"mode": "replay", **describe}, host=host, port=port)
         server.hub.publish(items)
@@ -195,7 +189,7 @@ def serve_ros(
     """`view`: a live ROS 2 graph, until Ctrl-C."""
     from f110nav.view.ros_source import run_ros_view
 
-    _yield(warn, nice, idle)
+    yield_cpu(nice, idle, warn)
 
     with StopSignals() as signals:
         server = start_server({"mode": "live", "source": f"ROS 2 ({nav_node})"}, host=host, port=port)
