@@ -47,6 +47,47 @@ def test_stamp_clock_passes_an_irregular_stream_through() -> None:
     assert np.max(np.abs(np.array(out[10:]) - stamps[10:])) < 0.06
 
 
+def ticked_stamps(rng: np.random.Generator, count: int) -> np.ndarray:
+    """simulator.cc's publication times: the first 5 ms tick (waking up to 0.1 ms late) more
+    than 1/40 s after the last one, so 25 or 30 ms apart: exact, but irregular within bounds."""
+    stamps: list[float] = []
+    last, k = -1.0, 0
+    while len(stamps) < count:
+        tick = 0.005 * k + float(rng.uniform(0.0, 1e-4))
+        k += 1
+        if tick - last > 0.025:
+            stamps.append(tick)
+            last = tick
+    return np.array(stamps)
+
+
+def test_stamp_clock_keeps_exact_ticked_stamps_once_the_motion_shows_they_are_exact() -> None:
+    """The UT simulator's stamps look like jitter on a 28 ms clock; smoothing them moved the
+    learner's measurements by milliseconds (6 mm at 1.2 m/s). The motion (position vs speed
+    between messages) shows which clock the odometry keeps."""
+    stamps = ticked_stamps(np.random.default_rng(2), 300)
+    speed = 1.5
+    stamps_only, with_motion = StampClock(), StampClock()
+    out_stamps = [stamps_only.correct(float(t)) for t in stamps]
+    out_motion = [with_motion.correct(float(t), position=speed * float(t), speed=speed) for t in stamps]
+    assert np.max(np.abs(np.array(out_stamps) - stamps)) > 1e-3  # stamps alone: smoothed, wrongly
+    assert np.max(np.abs(np.array(out_motion[20:]) - stamps[20:])) == 0.0
+    assert not with_motion.smoothing and with_motion.jitter == 0.0
+
+
+def test_stamp_clock_still_smooths_jittered_stamps_of_a_moving_car() -> None:
+    rng = np.random.default_rng(3)
+    clock = StampClock()
+    speed, errors = 2.0, []
+    for k in range(400):
+        true = 3.0 + 0.025 * k
+        smoothed = clock.correct(true + float(rng.uniform(-0.01, 0.01)), position=speed * true, speed=speed)
+        if k > 100:
+            errors.append(smoothed - true)
+    assert clock.smoothing
+    assert np.std(errors) < 0.0015  # from 5.8 ms of jitter
+
+
 def test_estimator_rejects_an_outlier_and_reports_a_jump() -> None:
     history = CommandHistory(horizon=5.0)
     history.record(0.0, 1.0)

@@ -81,6 +81,37 @@ def test_command_for_reaches_the_target(v0: float, fraction: float, dt: float, m
     assert loop.propagate(v0, u, dt)[0] == pytest.approx(v1, abs=1e-9)
 
 
+@settings(max_examples=100, deadline=None)
+@given(
+    v0=st.floats(0.3, 4.0),
+    sign=st.sampled_from([1.0, -1.0]),
+    up=st.booleans(),
+    beyond=st.floats(1.0, 3.0),
+    tau=st.floats(0.001, 0.3),
+    saturation=st.floats(1.0, 12.0),
+)
+def test_a_target_at_or_past_saturation_gets_the_least_command_that_reaches_it(
+    v0: float, sign: float, up: bool, beyond: float, tau: float, saturation: float
+) -> None:
+    """Every command past the knee gives the same speed: the one given is the knee itself, so a
+    car quicker than its model is not sent a far one (a learned saturation below the limit
+    made a root search send 0.73 m/s to a car braking at 0.45 m/s: 9 m/s^2 on the real car)."""
+    loop = FirstOrder(tau, tau, saturation)
+    dt = 0.025
+    reach = saturation * dt
+    if not up:
+        v0 = max(v0, beyond * reach)  # braking to a target short of zero (crossing is not this case)
+    direction = 1.0 if up else -1.0
+    v0 *= sign
+    v1 = v0 + sign * direction * beyond * reach
+    u = loop.command_for(v0, v1, dt)
+    best = loop.propagate(v0, v0 + sign * direction * 100.0, dt)[0]  # what saturation allows
+    assert loop.propagate(v0, u, dt)[0] == pytest.approx(best, abs=1e-9)
+    assert abs(u - v0) == pytest.approx(reach + saturation * tau, rel=1e-9)
+    gentler = u - sign * direction * 1e-3
+    assert abs(loop.propagate(v0, gentler, dt)[0] - v0) < abs(best - v0)  # any less falls short
+
+
 @pytest.mark.parametrize("loop", [Ideal(), RateLimited(9.0), FirstOrder(0.15, 0.1, 6.0), FirstOrder(0.3, 0.3, 3.0)])
 @pytest.mark.parametrize("dv", [0.01, 0.1, 0.15])
 def test_braking_excess_is_the_distance_of_a_braking_step(loop: SpeedLoop, dv: float) -> None:

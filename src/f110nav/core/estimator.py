@@ -88,6 +88,12 @@ class StampClock:
     squares over the last `window` samples (running sums: O(1) per message); the fitted time
     replaces the stamp. A stamp more than half a period off the fit restarts it, so an irregular
     stream passes unchanged.
+
+    Stamps alone cannot tell jitter on a steady clock from exact stamps on a clock that is
+    irregular within bounds (simulator.cc publishes on the first 5 ms tick more than 1/40 s after
+    the last: 25 or 30 ms apart, a bounded phase like jitter's). The odometry's own motion can:
+    given positions and speeds, the clock kept is the one under which the position's change
+    matches the speeds' (trapezoid) between messages, once the car has moved enough to tell.
     """
 
     def __init__(self, *, window: int = 400, warmup: int = 8) -> None:
@@ -96,6 +102,12 @@ class StampClock:
         self._residual_sq = 0.0  # running mean of squared fit residuals [s^2]
         self._interval_sq = 0.0  # running mean of squared interval deviations from the period [s^2]
         self._last: tuple[int, float] | None = None
+        # The motion test: the last message (stamp, smoothed time, position [m], speed [m/s]),
+        # running means of the squared position mismatch [m^2] under each clock, their samples.
+        self._moved: tuple[float, float, float, float] | None = None
+        self._mismatch_raw = 0.0
+        self._mismatch_smooth = 0.0
+        self._motion_samples = 0
         self._reset(None)
 
     @property
@@ -108,6 +120,13 @@ class StampClock:
         would invent errors of milliseconds.
         """
         return self._interval_sq > 0.0 and self._residual_sq <= 0.75 * self._interval_sq
+
+    @property
+    def smoothing(self) -> bool:
+        """Are smoothed times used: the stamps look jittered, and the motion (once seen) agrees?"""
+        if not self.regular:
+            return False
+        return self._motion_samples < _MOTION_SAMPLES or self._mismatch_smooth < self._mismatch_raw
 
     def _reset(self, stamp: float | None) -> None:
         self._origin = 0.0 if stamp is None else stamp  # s, stamps are kept relative to it
@@ -123,17 +142,41 @@ class StampClock:
         fit residuals when the clock is steady, ~0 when the stamps are exact but irregular."""
         if self._fit is None or self._interval_sq <= 0.0:
             return None
-        return math.sqrt(self._residual_sq) if self.regular else 0.0
+        return math.sqrt(self._residual_sq) if self.smoothing else 0.0
 
     @property
     def residual_factor(self) -> float:
         """How much of the stamps' jitter is left in the smoothed times (1: all of it)."""
-        if self._fit is None or not self.regular:
+        if self._fit is None or not self.smoothing:
             return 1.0
         return min(1.0, 2.0 / math.sqrt(len(self._points)))
 
-    def correct(self, stamp: float) -> float:
-        """The smoothed sample time [s] for a message stamped `stamp` [s]."""
+    def correct(self, stamp: float, position: float | None = None, speed: float | None = None) -> float:
+        """The sample time [s] to use for a message stamped `stamp` [s]: smoothed, or the stamp.
+
+        position [m] and speed [m/s]: what the message measured (along the path), for the motion
+        test; without them the stamps alone decide.
+        """
+        smoothed = self._smoothed(stamp)
+        if position is not None and speed is not None:
+            self._test_motion(stamp, smoothed, position, speed)
+        return smoothed if self.smoothing else stamp
+
+    def _test_motion(self, stamp: float, smoothed: float, position: float, speed: float) -> None:
+        last, self._moved = self._moved, (stamp, smoothed, position, speed)
+        if last is None or max(abs(speed), abs(last[3])) < _MOTION_SPEED or stamp <= last[0]:
+            return
+        mean_speed = 0.5 * (speed + last[3])
+        moved = position - last[2]
+        raw = moved - mean_speed * (stamp - last[0])
+        smooth = moved - mean_speed * (smoothed - last[1])
+        self._motion_samples += 1
+        weight = 1.0 / min(self._motion_samples, 32)
+        self._mismatch_raw += (raw * raw - self._mismatch_raw) * weight
+        self._mismatch_smooth += (smooth * smooth - self._mismatch_smooth) * weight
+
+    def _smoothed(self, stamp: float) -> float:
+        """The fitted sample time [s] for `stamp` [s] (the stamp itself while there is no fit)."""
         if not self._points:
             self._reset(stamp)
             return stamp
@@ -170,7 +213,7 @@ class StampClock:
             self._interval_sq += (deviation * deviation - self._interval_sq) / 32.0
             residual = stamp - smoothed
             self._residual_sq += (residual * residual - self._residual_sq) / 32.0
-        return smoothed if self.regular else stamp
+        return smoothed
 
     def _add(self, index: int, t: float) -> None:
         self._points.append((index, t))
@@ -184,6 +227,10 @@ class StampClock:
         sums[3] += sign * n * t
 
 
+#: The motion test of `StampClock`: messages moving at least this fast [m/s] count, and this
+#: many of them decide which clock the odometry follows.
+_MOTION_SPEED = 0.05
+_MOTION_SAMPLES = 8
 #: Below this predicted speed [m/s], under zero commands, the car is at rest.
 _RESTING_SPEED = 1e-3
 #: Consecutive messages beyond the jump threshold, with one offset, that make a jump.
@@ -268,9 +315,10 @@ class ArcEstimator:
         if self._t is not None:
             self._t += shift
 
-    def smooth_time(self, time: float) -> float:
-        """The measurement time [s] to use for a message whose stamp gives `time` [s]."""
-        return time if self._clock is None else self._clock.correct(time)
+    def smooth_time(self, time: float, position: float | None = None, speed: float | None = None) -> float:
+        """The measurement time [s] to use for a message whose stamp gives `time` [s], which
+        measured `position` [m] along the path and `speed` [m/s] (see `StampClock.correct`)."""
+        return time if self._clock is None else self._clock.correct(time, position, speed)
 
     def update(self, time: float, position: float, speed: float, history: CommandHistory) -> Verdict:
         """Take one measurement of position [m] and speed [m/s] made at `time` [s]."""

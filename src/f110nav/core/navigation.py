@@ -388,7 +388,7 @@ class Navigation:
             self._raw_tracker = ArcTracker(x, y, odom.theta, self._curvature)
         scale = self.odometry_scale
         progress = self._tracker.progress(x, y, commit=False) / scale
-        time = self._estimator.smooth_time(t) if self._estimator is not None else t
+        time = self._estimator.smooth_time(t, progress, vx / scale) if self._estimator is not None else t
         told_time = time - self.latency.sensor
         if self._estimator is not None:
             verdict = self._estimator.update(told_time - self._offset, progress, vx / scale, self._history)

@@ -316,6 +316,14 @@ class FirstOrder(SpeedLoop):
             u = (v1 - v0 * decay) / (1.0 - decay)
             if abs(u - v0) <= self.saturation * tau and abs(u) <= self.max_command and (plain_gain or u * v0 >= 0.0):
                 return u
+            reach = self.saturation * dt
+            if plain_gain and abs(v1 - v0) >= reach * (1.0 - 1e-12) and (speeding_up or abs(v0) >= reach):
+                # At (or past) what saturation allows: every command beyond the knee gives the
+                # same speed, so give the least one (slewing the whole period ends at the knee),
+                # not whichever a root search lands on: a car quicker than its model would
+                # turn a far one into a step.
+                step = math.copysign(1.0, v1 - v0)
+                return self._clamp(v0 + step * reach + step * self.saturation * tau)
         return super().command_for(v0, v1, dt)
 
     def max_change(self, dt: float) -> float:

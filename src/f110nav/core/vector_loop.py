@@ -228,9 +228,18 @@ def _first_command_for(p: _FirstOrderParams, v0: Array, v1: Array, dt: Array) ->
     if closed.all():
         return u
     out = np.array(u, copy=True)
-    idx = np.flatnonzero(~closed)
-    sub = p.take(idx)
-    out[idx] = np.clip(_first_bisect_command(sub, v0[idx], v1[idx], dt[idx]), -sub.max_command, sub.max_command)
+    # At (or past) saturation's reach: the least command that slews the whole period (as
+    # FirstOrder.command_for).
+    reach = p.saturation * dt
+    step = np.sign(v1 - v0)
+    saturated = ~closed & same_side & (dt > 0.0) & (np.abs(v1 - v0) >= reach * (1.0 - 1e-12))
+    saturated &= speeding_up | (np.abs(v0) >= reach)
+    least = np.clip(v0 + step * reach + step * p.saturation * tau, -p.max_command, p.max_command)
+    out = np.where(saturated, least, out)
+    idx = np.flatnonzero(~closed & ~saturated)
+    if idx.size:
+        sub = p.take(idx)
+        out[idx] = np.clip(_first_bisect_command(sub, v0[idx], v1[idx], dt[idx]), -sub.max_command, sub.max_command)
     return out
 
 
