@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -117,18 +116,28 @@ def test_a_car_the_controller_was_not_told_about_is_never_run_away_nor_falsely_d
     _never_run_away_nor_falsely_done(case)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11, open: a loop that brakes 5x slower than it speeds up, told rate-limited, is still "
-    "correcting at the time limit (2.6 mm off, 0.12 m/s); found by a random draw of the test above",
-)
 def test_a_loop_braking_five_times_slower_than_it_speeds_up_settles_in_time() -> None:
+    """Found by a random draw of the test above: limit-cycle corrections until the time limit,
+    2.6 mm off at 0.12 m/s, while the 30 ms holds of alternating calls could only brake as much
+    as the 20 ms ones (the change from the previous target was limited by the gap before the
+    call, not the time between the two targets)."""
     truth = FirstOrder(tau_up=0.058760877513776524, tau_down=0.2942157885038661, saturation=7.25)
     car = load_car("ut-automata-exact").with_changes(
         speed_loop=truth, latency=Latency(0.04395516771094751, 0.04513280027623912)
     )
     told_latency = Latency(0.05484703029434811, 0.05779992590651474)
     _never_run_away_nor_falsely_done((car, RateLimited(9.0), told_latency, 40.0, 0.5818776811113434, 0.01, 0))
+
+
+def test_a_loop_braking_three_times_slower_than_told_is_adopted_early_in_the_braking() -> None:
+    """Found by the test above on a newer Hypothesis: told rate-limited, a first-order loop that
+    brakes 3.4x slower than it speeds up went 0.63 m past the goal (0.54 m allowed): with the
+    configured 2 % speed noise on exact odometry, the learner's braking misses were 'only' 6
+    noise units, and the slow braking was adopted 25 periods into it."""
+    car = load_car("ut-automata-exact").with_changes(
+        speed_loop=FirstOrder(0.05, 0.16899692123956578, 6.0), latency=Latency(0.0, 0.0)
+    )
+    _never_run_away_nor_falsely_done((car, RateLimited(9.0), Latency(0.0, 0.0), 40.0, 1.1793844300961671, 0.0, 0))
 
 
 def _never_run_away_nor_falsely_done(case: tuple[CarModel, SpeedLoop, Latency, float, float, float, int]) -> None:

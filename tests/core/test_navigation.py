@@ -320,3 +320,19 @@ def test_the_guards_correction_is_planned_one_command_per_call(monkeypatch: pyte
     first = [next(steps), next(steps)]
     assert calls == 2  # one law step per command played
     assert first + list(steps) == whole
+
+
+@pytest.mark.parametrize("distance", [0.5, 2.0, -5.0])
+@pytest.mark.parametrize("speed", [1.0, 3.0])
+def test_control_calls_alternating_30_and_20_ms_neither_reverse_nor_cost_time(distance: float, speed: float) -> None:
+    """A gym stepping 10 ms physics under a 40 Hz loop calls 30, 20, 30 ms apart. Each target
+    may change from the last by what the limits allow between the two targets' moments; limited
+    by the gap before the call instead, every 30 ms hold braked as little as a 20 ms one and the
+    car overshot and reversed (35 periods late at 3 m/s)."""
+    limits = MotionLimits(max_speed=speed, max_accel=4.0, max_decel=4.0)
+    nav = Navigation(limits, Latency(0.0, 0.0), 40.0)
+    result = run_drive(nav, exact_ut(), distance=distance, limits=limits, control_rate=40.0, call_quantum=0.01)
+    sign = math.copysign(1.0, distance)
+    assert float(np.max(sign * (result.travel - distance))) <= 2e-4  # never past the goal: no reversal
+    assert abs(result.final_error_m) <= 1e-3 and result.completed
+    assert (result.excess_time_s - result.dead_time_s) * 40.0 <= 3.0

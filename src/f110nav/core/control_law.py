@@ -106,9 +106,9 @@ class StepPlan:
         is known only through odometry and a model) cannot turn into a step beyond them; if the
         two disagree by more than a period's change, the prediction wins. A previous target
         above the speed limit (the limit was lowered mid-drive) comes down to it at the
-        deceleration limit, never in a step. `since` [s]: the time since that target went out,
-        when shorter than the hold (calls bunched by a busy executor): the change from it is
-        limited to what the limits allow in that time.
+        deceleration limit, never in a step. `since` [s]: the time from the previous target's
+        moment (the end of its hold) to this one's, when shorter than the hold (calls bunched by
+        a busy executor): the change from it is limited to what the limits allow in that time.
         """
         span = self.period if hold is None else hold  # how long this target holds [s]
         if since is not None and since < span:

@@ -84,6 +84,8 @@ _RECORD_STEP_S = 0.005
 _REFIT_AFTER = 20
 #: A horizon the model in use misses by more than this (squared, normalized) triggers a refit.
 _SURPRISE = 16.0
+#: The smallest share of the configured odometry noise the surprise tests assume (`_noise_share`).
+_NOISE_SHARE_MIN = 0.05
 #: A fitted model is used once its score is below this fraction of the told model's.
 _BETTER = 0.6
 #: ... and the told model misses the data by more than the noise (its mean squared
@@ -313,12 +315,13 @@ class CarLearner:
             history=self._history, loop=self.loop(),
         )  # fmt: skip
         miss = (v_pred - speed) ** 2 / (2.0 * self.noise.speed_var(speed) + (0.03 * (speed - v0)) ** 2)
-        if miss > _SURPRISE and self._fit is None:
+        if miss > _SURPRISE * self._noise_share() and self._fit is None:
             self._new = max(self._new, _REFIT_AFTER)
 
     def misses(self, loop: SpeedLoop, horizons: int = 4) -> float:
         """How badly `loop` (at the learned dead time) predicted the speed over the newest
-        `horizons` horizons: their mean squared miss in noise units (> _SURPRISE: badly)."""
+        `horizons` horizons: their mean squared miss in noise units (> _SURPRISE: badly), the
+        noise as the data show it (`_noise_share`)."""
         rows = list(self._data)[-horizons:]
         if not rows:
             return 0.0
@@ -330,7 +333,18 @@ class CarLearner:
             )  # fmt: skip
             speed = v0 + dv
             total += (v_pred - speed) ** 2 / (2.0 * self.noise.speed_var(speed) + (0.03 * dv) ** 2)
-        return total / len(rows)
+        return total / len(rows) / self._noise_share()
+
+    def _noise_share(self) -> float:
+        """How much of the configured noise the data show: the model in use explains them to
+        this (its fit's mean squared normalized error, within [_NOISE_SHARE_MIN, 1]). The
+        relative speed noise cannot be measured at rest; configured at 2 % on exact odometry,
+        a loop braking three times slower than its model missed by 'only' 6 units of it and
+        was adopted 25 periods into the braking, 0.6 m past the goal."""
+        score = self._score_learned if self._active else self._score_told
+        if not math.isfinite(score) or self._fitted_on < 2 * _MIN_HORIZONS:
+            return 1.0
+        return min(max(score, _NOISE_SHARE_MIN), 1.0)
 
     def shift(self, offset: float) -> None:
         """Move the position coordinate by `offset` [m] (a new goal's arc)."""

@@ -232,6 +232,7 @@ class Navigation:
         self._hold_cache: tuple[int, float, float, float] | None = None  # calls, newest, period, hold
         self._last_call = -math.inf  # s, the newest `run` (never cleared)
         self._since = math.inf  # s since the `run` before this one
+        self._target_hold = math.inf  # s, the hold the last target speed was planned for
         self._fresh_at = -math.inf  # s, controller time the newest accepted odometry arrived
         self._arrived = False  # accepted odometry since the last `run`
         self._gap_warned = False
@@ -525,10 +526,16 @@ class Navigation:
         if stopped and not sure and abs(to_go) <= self.tolerance + 3.0 * uncertainty:
             return self._hold(now, Phase.SETTLE, "at rest: averaging odometry before a correction", position, speed)
         previous = self._status.target_speed if self._status.phase in _DRIVING and not replanned else None
-        since = self._since if previous is not None and math.isfinite(self._since) else None
+        # The previous target was the speed at the end of its hold, this one at the end of this
+        # hold: that much time apart. (Calls alternating 30 / 20 ms: 30 ms after a 20 ms gap;
+        # limited to the gap alone, a 30 ms hold could only brake as much as a 20 ms one.)
+        since = self._since + hold - self._target_hold if previous is not None else None
+        if since is not None and not math.isfinite(since):
+            since = None
         target = self._plan.target_speed(
             to_go, speed, snap=_SNAP * self.tolerance, hold=hold, previous=previous, since=since
         )
+        self._target_hold = hold
         # Speeding up, the command assumes the car may be faster than the model (it only gets
         # there later if not); slowing down it assumes the model, since less lead would overshoot.
         speeding_up = abs(target) > abs(speed) and target * speed >= 0.0
