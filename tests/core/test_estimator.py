@@ -67,12 +67,19 @@ def test_stamp_clock_keeps_exact_ticked_stamps_once_the_motion_shows_they_are_ex
     between messages) shows which clock the odometry keeps."""
     stamps = ticked_stamps(np.random.default_rng(2), 300)
     speed = 1.5
-    stamps_only, with_motion = StampClock(), StampClock()
+    stamps_only = StampClock()
     out_stamps = [stamps_only.correct(float(t)) for t in stamps]
-    out_motion = [with_motion.correct(float(t), position=speed * float(t), speed=speed) for t in stamps]
     assert np.max(np.abs(np.array(out_stamps) - stamps)) > 1e-3  # stamps alone: smoothed, wrongly
-    assert np.max(np.abs(np.array(out_motion[20:]) - stamps[20:])) == 0.0
-    assert not with_motion.smoothing and with_motion.jitter == 0.0
+    # ... and one 1 m jump of the odometry frame, wherever it falls, does not decide it (its
+    # mismatch, a metre under either clock, would outweigh 400 messages of timing). A 30, 30,
+    # 25 ms pattern: stamps that always look jittered on a steady clock, yet are exact.
+    stamps = np.cumsum(np.tile([0.030, 0.030, 0.025], 100))
+    for jump_at in range(150, 162):
+        clock = StampClock()
+        positions = speed * stamps + np.where(np.arange(len(stamps)) >= jump_at, 1.0, 0.0)
+        out = [clock.correct(float(t), position=float(p), speed=speed) for t, p in zip(stamps, positions, strict=True)]
+        assert np.max(np.abs(np.array(out[20:]) - stamps[20:])) == 0.0, jump_at
+        assert not clock.smoothing and clock.jitter == 0.0
 
 
 def test_stamp_clock_still_smooths_jittered_stamps_of_a_moving_car() -> None:
@@ -81,7 +88,8 @@ def test_stamp_clock_still_smooths_jittered_stamps_of_a_moving_car() -> None:
     speed, errors = 2.0, []
     for k in range(400):
         true = 3.0 + 0.025 * k
-        smoothed = clock.correct(true + float(rng.uniform(-0.01, 0.01)), position=speed * true, speed=speed)
+        jump = 1.0 if k >= 200 else 0.0  # the odometry frame jumps by 1 m once
+        smoothed = clock.correct(true + float(rng.uniform(-0.01, 0.01)), position=speed * true + jump, speed=speed)
         if k > 100:
             errors.append(smoothed - true)
     assert clock.smoothing

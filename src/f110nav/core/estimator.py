@@ -170,6 +170,8 @@ class StampClock:
         moved = position - last[2]
         raw = moved - mean_speed * (stamp - last[0])
         smooth = moved - mean_speed * (smoothed - last[1])
+        if min(abs(raw), abs(smooth)) > _MOTION_JUMP:
+            return  # a jump or a reset of the odometry, not its timing: it would decide for 400 messages
         self._motion_samples += 1
         weight = 1.0 / min(self._motion_samples, 32)
         self._mismatch_raw += (raw * raw - self._mismatch_raw) * weight
@@ -231,6 +233,9 @@ class StampClock:
 #: many of them decide which clock the odometry follows.
 _MOTION_SPEED = 0.05
 _MOTION_SAMPLES = 8
+#: ... and a message whose position is off what the speeds say by more than this [m] under
+#: either clock is left out of it.
+_MOTION_JUMP = 0.05
 #: Below this predicted speed [m/s], under zero commands, the car is at rest.
 _RESTING_SPEED = 1e-3
 #: Consecutive messages beyond the jump threshold, with one offset, that make a jump.
