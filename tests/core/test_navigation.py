@@ -336,3 +336,28 @@ def test_control_calls_alternating_30_and_20_ms_neither_reverse_nor_cost_time(di
     assert float(np.max(sign * (result.travel - distance))) <= 2e-4  # never past the goal: no reversal
     assert abs(result.final_error_m) <= 1e-3 and result.completed
     assert (result.excess_time_s - result.dead_time_s) * 40.0 <= 3.0
+
+
+def _rest_sums(times: np.ndarray, positions: np.ndarray) -> tuple[float, ...]:
+    t = times - times[0]
+    return (float(len(t)), float(t.sum()), float((t * t).sum()), float(positions.sum()),
+            float((positions * positions).sum()), float((t * positions).sum()))  # fmt: skip
+
+
+def test_rest_is_confirmed_through_odometry_noise_but_not_through_a_creep() -> None:
+    """The creep test allows two standard errors of the creep itself (the slope's, from the
+    spread about the fitted line): with the mean's standard error, 2 mm noise refused a car
+    standing 1.1 mm off for 7 s in one drive of 240; with the spread about the mean, a creep
+    inflated its own allowance."""
+    from f110nav.core.navigation import rest_confirms
+
+    times = np.arange(0.0, 6.0, 0.025)
+    refused = 0
+    for seed in range(200):  # standing 0.3 mm short, 2 mm noise: a 2-sigma test refuses ~5 %
+        positions = 1.9997 + np.random.default_rng(seed).normal(0.0, 0.002, times.size)
+        refused += not rest_confirms(*_rest_sums(times, positions), goal=2.0, tolerance=0.001)
+    assert refused <= 20
+    # A creep of 0.6 mm across 12 samples, no noise, mean on the goal: refused.
+    few = times[:12]
+    creep = 2.0 + 0.0006 * (few - few.mean()) / (few[-1] - few[0])
+    assert not rest_confirms(*_rest_sums(few, creep), goal=2.0, tolerance=0.001)

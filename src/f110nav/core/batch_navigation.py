@@ -49,7 +49,9 @@ def _rest_confirms(rest: Array, goal: Array, tolerance: float) -> NDArray[np.boo
         sxx = stt - st * st / n
         slope = (sts - st * ss / n) / sxx
         span = 2.0 * np.sqrt(3.0 * sxx / n)
-        still = np.where(sxx > 0.0, np.abs(slope) * span <= 0.25 * tolerance + 2.0 * error, True)
+        about_line = np.maximum(sss - ss * ss / n - slope * slope * sxx, 0.0) / np.maximum(n - 2.0, 1.0)
+        creep_error = np.sqrt(about_line / sxx) * span * (1.0 + 2.0 / np.sqrt(n))
+        still = np.where(sxx > 0.0, np.abs(slope) * span <= 0.25 * tolerance + 2.0 * creep_error, True)
     ok: NDArray[np.bool_] = (
         (n >= _REST_SAMPLES) & (error <= 0.5 * tolerance) & (np.abs(goal - mean) <= tolerance) & still
     )

@@ -834,7 +834,10 @@ def rest_confirms(
     """From the running sums of positions s at times t taken at rest: at least _REST_SAMPLES of
     them, their mean within `tolerance` of `goal` and known to tolerance / 2 (the spread of the
     samples, inflated for few of them), and no creep: the fitted slope moves the car less than
-    tolerance / 4 (plus two standard errors) across the window."""
+    tolerance / 4 across the window, plus two standard errors of that creep (the slope's, from
+    the samples' spread about the fitted line, across the window; with the mean's standard
+    error instead, 2 mm odometry noise failed a car standing 1.1 mm from the goal for 7 s, a
+    2.4-sigma slope of noise)."""
     error = rest_mean_error(n, st, stt, ss, sss, sts)
     mean = ss / n if n else math.nan
     if error > 0.5 * tolerance or abs(goal - mean) > tolerance:
@@ -844,7 +847,14 @@ def rest_confirms(
         return True
     slope = (sts - st * ss / n) / sxx
     span = 2.0 * math.sqrt(3.0 * sxx / n)  # the window's length, from the spread of its times
-    return abs(slope) * span <= 0.25 * tolerance + 2.0 * error
+    return abs(slope) * span <= 0.25 * tolerance + 2.0 * creep_error(n, sxx, ss, sss, slope, span)
+
+
+def creep_error(n: float, sxx: float, ss: float, sss: float, slope: float, span: float) -> float:
+    """Standard error [m] of the creep a rest window's fitted slope shows across `span` [s]:
+    from the spread about the line (a creep itself is no noise), inflated for few samples."""
+    about_line = max(sss - ss * ss / n - slope * slope * sxx, 0.0) / max(n - 2.0, 1.0)
+    return math.sqrt(about_line / sxx) * span * (1.0 + 2.0 / math.sqrt(n))
 
 
 def _close_loops(a: SpeedLoop, b: SpeedLoop) -> bool:
