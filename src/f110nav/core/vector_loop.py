@@ -227,7 +227,6 @@ def _first_command_for(p: _FirstOrderParams, v0: Array, v1: Array, dt: Array) ->
     closed = same_side & (dt > 0.0) & (np.abs(u - v0) <= p.saturation * tau) & (np.abs(u) <= p.max_command)
     if closed.all():
         return u
-    out = np.array(u, copy=True)
     # At (or past) saturation's reach: the least command that slews the whole period (as
     # FirstOrder.command_for).
     reach = p.saturation * dt
@@ -235,7 +234,7 @@ def _first_command_for(p: _FirstOrderParams, v0: Array, v1: Array, dt: Array) ->
     saturated = ~closed & same_side & (dt > 0.0) & (np.abs(v1 - v0) >= reach * (1.0 - 1e-12))
     saturated &= speeding_up | (np.abs(v0) >= reach)
     least = np.clip(v0 + step * reach + step * p.saturation * tau, -p.max_command, p.max_command)
-    out = np.where(saturated, least, out)
+    out = np.where(saturated, least, u)
     idx = np.flatnonzero(~closed & ~saturated)
     if idx.size:
         sub = p.take(idx)
