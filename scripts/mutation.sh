@@ -3,6 +3,7 @@
 #
 #   scripts/mutation.sh                              # every file issue 11 names (hours on 2 cores)
 #   scripts/mutation.sh src/f110nav/core/prediction.py   # one file
+#   MUTATION_CHILDREN=1 scripts/mutation.sh ...      # leave a core free (default: all cores)
 #
 # mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
 # its own (.venv-mutation) where f110nav itself is not installed, on a copy of the committed
@@ -34,7 +35,7 @@ source_paths = ["$file"]
 pytest_add_cli_args_test_selection = ["tests/core/", "tests/sim/", "tests/test_acceptance.py"]
 also_copy = ["src/", "tests/"]
 TOML
-  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "$(nproc)" >/dev/null 2>&1 || true)
+  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" >/dev/null 2>&1 || true)
   counts=$(cd "$WORK/tree" && "$VENV/bin/mutmut" results --all true 2>/dev/null | awk -F': ' '{print $NF}' | sort | uniq -c)
   get() { echo "$counts" | awk -v k="$1" '$2 == k {print $1}' | head -1; }
   killed=$(get killed); survived=$(get survived); untested=$(get "no"); timeout=$(get timeout)
