@@ -135,3 +135,57 @@ def test_a_controller_called_faster_than_its_period_learns_in_slices(monkeypatch
         assert seen, "the learner never fitted"
         assert all(np.isfinite(seen)) if finite else all(np.isinf(seen))
         assert result.completed and abs(result.final_error_m) < 1e-3
+
+
+class _LearnsEvery:
+    """An adapter that sends the command first and gives the learner its slice only every
+    `every`-th call (never, with 0): `learn()` hands over the odometry queued since."""
+
+    def __init__(self, nav: Navigation, every: int) -> None:
+        self.nav, self.every, self.calls, self.queued = nav, every, 0, 0
+
+    def set_goal(self, distance: float, curvature: float = 0.0) -> None:
+        self.nav.set_goal(distance, curvature)
+
+    def update_odometry(self, **kwargs: Any) -> bool:
+        ok = self.nav.update_odometry(**kwargs)
+        self.queued = max(self.queued, len(self.nav._unobserved))
+        return ok
+
+    def run(self, now: float) -> Any:
+        command = self.nav.run(now, learn=False)
+        self.calls += 1
+        if self.every and self.calls % self.every == 0:
+            self.nav.learn()
+        return command
+
+    @property
+    def done(self) -> bool:
+        return self.nav.done
+
+    @property
+    def status(self) -> Any:
+        return self.nav.status
+
+
+def test_odometry_reaches_the_learner_off_the_command_path_and_in_order() -> None:
+    """The learner's bookkeeping of each message waits for `learn()` (after the command is out):
+    it must see every message, in its goal's coordinate (a new goal's shift comes after the
+    messages of the old one), whenever `learn()` is called — and never pile up without it."""
+    from f110nav.sim.closed_loop import run_goals
+
+    car = exact_ut()  # told exactly: the learner confirms the told model, so every drive is the same
+    horizons = []
+    for every in (1, 7, 0):
+        nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=True)
+        adapter = _LearnsEvery(nav, every)
+        goals = [(1.0, 0.0), (-0.5, 0.0)]
+        run_goals(adapter, car, goals=goals, limits=LIMITS, control_rate=20.0, hold=0.0)  # type: ignore[arg-type]
+        learner = nav._learner
+        assert learner is not None and not learner.active
+        nav.learn()
+        horizons.append(list(learner._data))
+        assert adapter.queued <= 64
+    assert len(horizons[0]) > 20
+    assert horizons[1] == horizons[0]
+    assert horizons[2][-10:] == horizons[0][-10:]  # handed over in bounded batches, none lost

@@ -35,6 +35,35 @@ def test_commands_since_matches_the_reference_through_pruning_and_compaction() -
     assert len(history._times) < 600  # compacted, not grown without bound
 
 
+def test_all_zero_since_matches_the_reference_through_replace_clear_and_compaction() -> None:
+    # The one-comparison answer against the commands themselves: zero runs that start, end,
+    # are made or broken by replace_last, cleared, and compacted past 256 entries.
+    rng = random.Random(5)
+    history = CommandHistory(horizon=0.05)
+    log: list[tuple[float, float]] = []
+    query = 0.0
+    answers = set()
+    for i in range(3000):
+        t = i * 0.01
+        v = 0.0 if rng.random() < 0.7 else rng.choice([-1.0, 0.5, -0.0])
+        history.record(t, v)
+        log.append((t, v))
+        if rng.random() < 0.1:
+            v = rng.choice([0.0, 0.7])
+            history.replace_last(v)
+            log[-1] = (t, v)
+        if i == 1500:
+            history.clear()
+            log.clear()
+            query = t
+        query = max(query, t - rng.uniform(0.0, 0.04))
+        expected = all(u == 0.0 for _, u in _in_effect_and_after(log, query))
+        assert history.all_zero_since(query) is expected, i
+        answers.add(expected)
+    assert answers == {True, False}
+    assert len(history._times) < 600
+
+
 def test_known_at_and_the_exact_effect_time() -> None:
     history = CommandHistory(horizon=10.0)
     assert not history.known_at(1.0)

@@ -191,6 +191,7 @@ class CarLearner:
         self._score_learned = math.inf
         self._fitted_on = 0
         self._active = False
+        self._lead_cache: tuple[SpeedLoop, SpeedLoop] | None = None  # (loop, its lead loop)
         self._loop_cache: tuple[tuple[float, ...], SpeedLoop] | None = None
         self._model: LearnedModel | None = None
 
@@ -231,6 +232,15 @@ class CarLearner:
         base = self.loop()
         if known or self.confirmed:
             return base
+        cached = self._lead_cache
+        if cached is not None and cached[0] is base:
+            return cached[1]
+        lead = self._slower_lead(base)
+        self._lead_cache = (base, lead)
+        return lead
+
+    def _slower_lead(self, base: SpeedLoop) -> SpeedLoop:
+        """`base` as a loop a third as slow (its lead is a third): see `lead_loop`."""
         gain, inner = 1.0, base
         if isinstance(base, Scaled):
             inner, gain = base.inner, base.gain

@@ -57,6 +57,8 @@ _SNAP = 0.25
 #: Odometry samples at rest needed (at least) and kept (at most) to confirm the stop.
 _REST_SAMPLES = 4
 _REST_WINDOW = 40
+#: Odometry messages held for the learner at most, for an adapter that never calls `learn()`.
+_UNOBSERVED_MAX = 64
 
 
 class Phase(StrEnum):
@@ -215,6 +217,8 @@ class Navigation:
         # Raw odometry is taken at face value; its noise still weighs the learner's evidence.
         self._noise = odometry_noise(estimator if estimator is not None else _RAW_NOISE)
         self._learner = CarLearner(loop, latency, self.period, noise=self._noise) if adapt else None
+        # Odometry for the learner, handed over in `learn()`: off the command's path.
+        self._unobserved: list[tuple[float, float, float]] = []
         self._offset = 0.0  # s: learned dead time beyond the told one, in use
         doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
         self._history = CommandHistory(horizon=1.0 + latency.total + doubt + self.odom_timeout)
@@ -287,6 +291,7 @@ class Navigation:
         self._raw_tracker = ArcTracker(odom.x, odom.y, odom.theta, kappa)
         self._measured = self._raw = 0.0
         if self._learner is not None:
+            self._hand_over()
             self._learner.shift(offset)
         if self._estimator is not None and self._estimator.initialised:
             self._estimator.shift(offset)
@@ -342,6 +347,7 @@ class Navigation:
             self._history.retime(shift, horizon=1.0 + latency.total + doubt + self.odom_timeout)
             if self._learner is not None:
                 self._learner = CarLearner(loop, latency, self.period, noise=self._noise)
+                self._unobserved.clear()  # measured under the old dead time
             self._rest.clear()  # its times were measurement times under the old dead time
         if self._estimator is not None and renew:
             self._estimator = self._new_estimator()  # from the next message, with the new model
@@ -367,13 +373,14 @@ class Navigation:
         """
         try:
             x, y = (float(c) for c in loc)
-            vx = float(vel[0])
-            values = (x, y, float(angle), vx, float(vel[1]), float(ang_vel), float(stamp))
+            vx, vy = float(vel[0]), float(vel[1])
+            theta, t = float(angle), float(stamp)
+            values = (x, y, theta, vx, vy, float(ang_vel), t)
         except (TypeError, ValueError, IndexError):
             return self._reject("malformed odometry (loc and vel need two numbers)")
-        if not all(math.isfinite(v) for v in values):
+        # A finite sum has no inf or nan in it (a huge one may overflow: then ask each).
+        if not math.isfinite(sum(values)) and not all(math.isfinite(v) for v in values):
             return self._reject(f"non-finite odometry at stamp {stamp!r}")
-        t = values[-1]
         if received is not None:
             received = require_number("received", received, unit="s")
         clock = received if received is not None else self._clock + self._hold_time()
@@ -383,7 +390,7 @@ class Navigation:
             kind = "duplicated" if t == self._last_stamp else "out-of-order"
             return self._reject(f"{kind} odometry stamp {t:.6f} s (last {self._last_stamp:.6f} s)")
         self._refused.clear()
-        odom = _Odometry(x, y, values[2], vx, t)
+        odom = _Odometry(x, y, theta, vx, t)
         if self._tracker is None or self._raw_tracker is None:
             self._tracker = ArcTracker(x, y, odom.theta, self._curvature)
             self._raw_tracker = ArcTracker(x, y, odom.theta, self._curvature)
@@ -406,6 +413,7 @@ class Navigation:
                 self._rest.clear()
                 self._noise.moving()
                 if self._learner is not None:
+                    self._hand_over()
                     self._learner.forget_recent()
         self._last_stamp = t
         self._tracker.commit()
@@ -417,7 +425,9 @@ class Navigation:
         else:
             self._fresh_at = max(self._fresh_at, received)
         if self._learner is not None:
-            self._learner.observe(told_time, progress, vx / scale)
+            self._unobserved.append((told_time, progress, vx / scale))
+            if len(self._unobserved) >= _UNOBSERVED_MAX:  # an adapter that never calls learn()
+                self._hand_over()
         self._watch_rest(told_time - self._offset, progress, vx / scale)
         return True
 
@@ -457,8 +467,17 @@ class Navigation:
         adapt=True or new data). The whole search runs while the car stands, a quick one while
         it drives."""
         if self._learner is not None:
+            self._hand_over()
             resting = self._status.phase in (Phase.DONE, Phase.IDLE, Phase.SETTLE, Phase.NO_ODOMETRY, Phase.STALE)
             self._learner.step(full=resting, interval=self._hold_time())
+            self._learner.model()  # built here, not in the next command's status
+
+    def _hand_over(self) -> None:
+        """Give the learner the odometry taken since the last hand-over, in order."""
+        if self._learner is not None:
+            for measured_at, position, speed in self._unobserved:
+                self._learner.observe(measured_at, position, speed)
+        self._unobserved.clear()
 
     def _run(self, now: float) -> DriveCommand:
         now = require_number("now", now, unit="s")
@@ -605,6 +624,7 @@ class Navigation:
             speed = self._status.predicted_speed
             room = StepPlan.build(self.limits, loop, self.period).braking_displacement(speed)
             if abs(room) <= 1.02 * abs(self._plan.braking_displacement(speed)):
+                self._hand_over()  # judge on the newest odometry too
                 miss = learner.misses(self._loop)
                 if miss <= _SURPRISE_MISS or learner.misses(loop) > 0.25 * miss:
                     return False

@@ -32,8 +32,14 @@ class CommandHistory:
         self._times: list[float] = []  # effect times [s], non-decreasing
         self._sent: list[SentCommand] = []
         self._start = 0  # entries before this index are dropped (compacted lazily)
+        self._deleted = 0  # entries deleted from the front of the lists so far
+        # Index (counting deleted ones) of the newest non-zero command, -1 if none: "all zero
+        # since" is one comparison (asked several times a message, on the command's path).
+        self._last_nonzero = -1
 
     def record(self, effect_time: float, velocity: float) -> None:
+        if velocity != 0.0:
+            self._last_nonzero = self._deleted + len(self._sent)
         self._times.append(effect_time)
         self._sent.append(SentCommand(effect_time, velocity))
 
@@ -41,6 +47,12 @@ class CommandHistory:
         """The newest command was not sent as computed: this velocity [m/s] was."""
         if len(self._sent) > self._start:
             self._sent[-1] = SentCommand(self._sent[-1].effect_time, velocity)
+            newest = self._deleted + len(self._sent) - 1
+            if velocity != 0.0:
+                self._last_nonzero = newest
+            elif self._last_nonzero == newest:
+                nonzero = [i for i, cmd in enumerate(self._sent) if cmd.velocity != 0.0]
+                self._last_nonzero = self._deleted + nonzero[-1] if nonzero else -1
 
     def retime(self, shift: float, horizon: float | None = None) -> None:
         """Every command takes effect `shift` [s] later than recorded (the actuation dead time
@@ -53,7 +65,8 @@ class CommandHistory:
     def clear(self) -> None:
         self._times.clear()
         self._sent.clear()
-        self._start = 0
+        self._start = self._deleted = 0
+        self._last_nonzero = -1
 
     def commands_since(self, time: float) -> list[SentCommand]:
         """The command in effect at `time` (if known) followed by all that take effect later."""
@@ -67,7 +80,9 @@ class CommandHistory:
 
     def all_zero_since(self, time: float) -> bool:
         """True if the command in effect at `time` and every later one is exactly 0."""
-        return all(cmd.velocity == 0.0 for cmd in self.commands_since(time))
+        self._prune(time - self._horizon)
+        first = bisect.bisect_right(self._times, time + TIME_EPS, lo=self._start) - 1
+        return self._last_nonzero < self._deleted + max(first, self._start)
 
     def _prune(self, before: float) -> None:
         """Forget commands superseded before `before` [s] (keep the one in effect then)."""
@@ -76,6 +91,7 @@ class CommandHistory:
             self._start = keep_from
         if self._start > 256 and self._start > len(self._times) // 2:
             del self._times[: self._start], self._sent[: self._start]
+            self._deleted += self._start
             self._start = 0
 
 
