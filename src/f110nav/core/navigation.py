@@ -57,7 +57,7 @@ _SNAP = 0.25
 #: Odometry samples at rest needed (at least) and kept (at most) to confirm the stop.
 _REST_SAMPLES = 4
 _REST_WINDOW = 40
-#: Odometry messages held for the learner at most, for an adapter that never calls `learn()`.
+#: Odometry messages and commands held for the learner at most (an adapter that never calls `learn()`).
 _UNOBSERVED_MAX = 64
 
 
@@ -217,7 +217,9 @@ class Navigation:
         # Raw odometry is taken at face value; its noise still weighs the learner's evidence.
         self._noise = odometry_noise(estimator if estimator is not None else _RAW_NOISE)
         self._learner = CarLearner(loop, latency, self.period, noise=self._noise) if adapt else None
-        # Odometry for the learner, handed over in `learn()`: off the command's path.
+        # What the learner is to see, in order: odometry (time [s], position [m], speed [m/s])
+        # and commands (effect time [s], velocity [m/s], nan), handed over in `learn()`, off
+        # the command's path.
         self._unobserved: list[tuple[float, float, float]] = []
         self._offset = 0.0  # s: learned dead time beyond the told one, in use
         doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
@@ -473,10 +475,13 @@ class Navigation:
             self._learner.model()  # built here, not in the next command's status
 
     def _hand_over(self) -> None:
-        """Give the learner the odometry taken since the last hand-over, in order."""
+        """Give the learner the odometry and commands since the last hand-over, in order."""
         if self._learner is not None:
-            for measured_at, position, speed in self._unobserved:
-                self._learner.observe(measured_at, position, speed)
+            for time, value, speed in self._unobserved:
+                if math.isnan(speed):
+                    self._learner.command(time, value)
+                else:
+                    self._learner.observe(time, value, speed)
         self._unobserved.clear()
 
     def _run(self, now: float) -> DriveCommand:
@@ -769,7 +774,7 @@ class Navigation:
             velocity = math.copysign(self.limits.max_speed, velocity)
         self._history.record(now + self.latency.actuation, velocity)
         if self._learner is not None:
-            self._learner.command(now + self.latency.actuation, velocity)
+            self._unobserved.append((now + self.latency.actuation, velocity, math.nan))
         goal = self._distance if self._goal is None else self._goal
         offset = goal - self._distance  # positions are reported from where the goal was set
         believed = self._measurement()[1] if self._odom is not None else 0.0
