@@ -12,9 +12,11 @@ from f110nav.ros import PROFILE_VARIABLES, configure_environment
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 # Every process a test starts inherits these: DDS discovery and traffic stay on loopback, and a
-# per-run domain keeps parallel runs on one machine apart.
+# per-run domain keeps parallel runs on one machine apart. Domains 1-101 only: above 101 the
+# domain's RTPS ports lie in Linux's ephemeral range (32768-60999), where any socket the kernel
+# numbers may take one by chance (tests/ros/test_network.py once saw a sender socket on one).
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 97))
 # Local mode (Fast DDS bound to 127.0.0.1, f110nav's profile) for this process and all it starts,
 # whatever the shell had.
 for variable in ("F110NAV_NETWORK", *PROFILE_VARIABLES):
@@ -38,7 +40,7 @@ _HERE = Path(__file__).parent
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
 if _WORKER is not None:
     _domain = int(os.environ["ROS_DOMAIN_ID"]) + 1 + int(_WORKER.removeprefix("gw"))
-    os.environ["ROS_DOMAIN_ID"] = str(_domain % 233)  # 0-232: the domains Fast DDS's ports allow
+    os.environ["ROS_DOMAIN_ID"] = str(1 + (_domain - 1) % 101)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

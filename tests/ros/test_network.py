@@ -177,7 +177,7 @@ def test_network_mode_receives_on_every_interface_as_documented() -> None:
     """`--network` drops the loopback profile: Fast DDS's receive sockets (discovery and user data,
     unicast) are on 0.0.0.0. Discovery stays LOCALHOST (kept from the environment, and said so) in
     a domain nobody else uses: nothing is sent beyond loopback."""
-    domain = (DOMAIN - 10 + 100) % 200 + 10
+    domain = 1 + (DOMAIN + 49) % 101  # 1-101 as in tests/conftest.py, 50 away from this run's
     env = {**ENV, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     nav = start("nav", "--network", env=env)
     try:
