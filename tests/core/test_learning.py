@@ -189,3 +189,22 @@ def test_odometry_reaches_the_learner_off_the_command_path_and_in_order() -> Non
     assert len(horizons[0]) > 20
     assert horizons[1] == horizons[0]
     assert horizons[2][-10:] == horizons[0][-10:]  # handed over in bounded batches, none lost
+
+
+@pytest.mark.parametrize("rate", [20.0, 40.0])
+def test_braking_is_led_by_the_told_loop_until_the_car_is_seen_braking(rate: float) -> None:
+    """An ESC car (first-order loop, told exactly) whose dead time is 30 % longer than told:
+    the fit trades the untold dead time for a slower loop, and its braking constant (the
+    prior's, no braking seen yet) led the first braking past the deceleration limit by 42 %."""
+    from f110nav import Latency
+    from f110nav.sim import run_drive
+
+    loop = FirstOrder(tau_up=0.15, tau_down=0.10, saturation=6.0)
+    told = Latency(0.085, 0.085)
+    car = exact_ut().with_changes(speed_loop=loop, latency=Latency(0.085 * 1.3, 0.085 * 1.3))
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    nav = Navigation(limits, told, rate, speed_loop=loop.with_max_command(8.0), adapt=True)
+    result = run_drive(nav, car, distance=0.5, limits=limits, control_rate=rate, seed=3)
+    assert result.completed and abs(result.final_error_m) < 1e-3
+    assert result.max_decel_mps2 <= 1.01 * limits.max_decel
+    assert result.max_accel_mps2 <= 1.01 * limits.max_accel

@@ -190,6 +190,7 @@ class CarLearner:
         self._score_told = math.inf
         self._score_learned = math.inf
         self._fitted_on = 0
+        self._braking_seen = 0  # rows of the data window in which the speed fell visibly
         self._active = False
         self._lead_cache: tuple[SpeedLoop, SpeedLoop] | None = None  # (loop, its lead loop)
         self._loop_cache: tuple[tuple[float, ...], SpeedLoop] | None = None
@@ -220,6 +221,12 @@ class CarLearner:
         if self._loop_cache is None or self._loop_cache[0] != key:
             self._loop_cache = (key, self._as_loop(self._best))
         return self._loop_cache[1]
+
+    @property
+    def braking_seen(self) -> bool:
+        """Does the last fit's data window show the car brake (so its braking constant is the
+        data's, not the prior's guess from how it speeds up)?"""
+        return self._braking_seen >= _MIN_HORIZONS // 2
 
     def lead_loop(self, *, known: bool) -> SpeedLoop:
         """The loop to turn a target speed into a command with, while speeding up.
@@ -486,6 +493,11 @@ class CarLearner:
             current_cost = float(problem.cost(self._best[None, :])[0])
         self._model = None
         self._fitted_on = n
+        # Braking seen in the data window (not only this fit's share of it: a quick fit on a
+        # drive's first horizons sees no braking, yet the last goal's is still in the window).
+        window = np.array(self._data)
+        falls = window[:, 3] * np.sign(window[:, 1])  # the speed's change toward rest is negative
+        self._braking_seen = int(np.count_nonzero(falls < -(0.05 + 0.1 * np.abs(window[:, 1]))))
         if told_cost / n > _TOLD_OFF and best_cost < _BETTER * told_cost:
             self._active = True  # the data show the told model is off, and the fit explains them
         elif self._active and told_cost < _BETTER * current_cost:
