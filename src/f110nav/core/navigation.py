@@ -12,7 +12,7 @@ import math
 import statistics
 from collections import deque
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Protocol
 
@@ -23,6 +23,7 @@ from f110nav.core.learning import CarLearner, LearnedModel
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
 from f110nav.core.prediction import CommandHistory, predict
 from f110nav.core.speed_loop import FirstOrder, RateLimited, Scaled, SpeedLoop
+from f110nav.core.uneven_calls import window_factor
 from f110nav.errors import ConfigError, require_number, require_range
 
 log = logging.getLogger("f110nav.navigation")
@@ -235,7 +236,9 @@ class Navigation:
         self._future_warned = False
         self._clock = -math.inf  # s, the newest `run` time
         self._calls: deque[float] = deque(maxlen=9)  # recent `run` times, for the hold time
-        self._hold_cache: tuple[int, float, float, float] | None = None  # calls, newest, period, hold
+        # calls, newest, period, hold, the two alternating holds (None: the calls do not alternate)
+        self._hold_cache: tuple[int, float, float, float, tuple[float, float] | None] | None = None
+        self._call_plan: tuple[StepPlan, tuple[float, float], StepPlan] | None = None  # plan, holds, derated
         self._last_call = -math.inf  # s, the newest `run` (never cleared)
         self._since = math.inf  # s since the `run` before this one
         self._target_hold = math.inf  # s, the hold the last target speed was planned for
@@ -556,7 +559,7 @@ class Navigation:
         since = self._since + hold - self._target_hold if previous is not None else None
         if since is not None and not math.isfinite(since):
             since = None
-        target = self._plan.target_speed(
+        target = self._plan_for_calls().target_speed(
             to_go, speed, snap=_SNAP * self.tolerance, hold=hold, previous=previous, since=since
         )
         self._target_hold = hold
@@ -589,19 +592,41 @@ class Navigation:
         key = self._hold_cache
         if key is not None and key[:3] == (len(calls), calls[-1], self.period):
             return key[3]  # asked again before the next call (every odometry message asks)
-        hold = self._predict_hold(calls)
-        self._hold_cache = (len(calls), calls[-1], self.period, hold)
+        hold, alternation = self._predict_hold(calls)
+        self._hold_cache = (len(calls), calls[-1], self.period, hold, alternation)
         return hold
 
-    def _predict_hold(self, calls: deque[float]) -> float:
+    def _predict_hold(self, calls: deque[float]) -> tuple[float, tuple[float, float] | None]:
+        """The next hold [s], and the two holds that alternate (this one first), if they do."""
         gaps = [b - a for a, b in itertools.pairwise(calls)]
         steady = max(gaps) - min(gaps) <= 1e-3 * self.period
         if steady:
-            return gaps[-1]
+            return gaps[-1], None
         alternating = all(abs(gaps[i] - gaps[i - 2]) <= 1e-3 * self.period for i in range(2, len(gaps)))
         if alternating:
-            return gaps[-2]
-        return statistics.median(gaps)
+            return gaps[-2], (gaps[-2], gaps[-1])
+        return statistics.median(gaps), None
+
+    def _plan_for_calls(self) -> StepPlan:
+        """The plan, its accel and decel derated when the calls alternate: a short interval
+        between calls can take the front of a long hold, where a lagging loop moves the speed
+        faster than the hold's average (see uneven_calls)."""
+        self._hold_time()
+        alternation = self._hold_cache[4] if self._hold_cache is not None else None
+        if alternation is None:
+            return self._plan
+        cached = self._call_plan
+        if cached is not None and cached[0] is self._plan and cached[1] == alternation:
+            return cached[2]
+        limits, delay = self.limits, self.latency.actuation
+        up = window_factor(self._loop, limits.max_accel, alternation, rising=True, delay=delay)
+        down = window_factor(self._loop, limits.max_decel, alternation, rising=False, delay=delay)
+        plan = self._plan
+        if up > 1.0 or down > 1.0:
+            derated = replace(limits, max_accel=limits.max_accel / up, max_decel=limits.max_decel / down)
+            plan = StepPlan.build(derated, self._loop, self.period)
+        self._call_plan = (self._plan, alternation, plan)
+        return plan
 
     def _sync_model(self) -> bool:
         """Adopt what the learner holds now (its loop and dead time), if it changed enough and
