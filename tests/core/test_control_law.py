@@ -66,3 +66,51 @@ def test_braking_distance_exceeds_the_continuous_one_by_half_a_period() -> None:
     v = 2.0  # continuous: v^2 / 2b = 0.5 m; discrete steps of 0.2 m/s held 0.05 s each
     assert plan.braking_displacement(v) == pytest.approx(0.05 * sum(2.0 - 0.2 * j for j in range(1, 11)))
     assert plan.braking_displacement(-v) == -plan.braking_displacement(v)
+
+
+@pytest.mark.parametrize("loop", LOOPS, ids=lambda loop: type(loop).__name__)
+@pytest.mark.parametrize("hold", [0.03, 0.07])
+def test_a_hold_other_than_the_period_is_planned_for_that_hold(loop: SpeedLoop, hold: float) -> None:
+    """Calls that alternate hold a command 30 or 70 ms under a 50 ms period: the target is the
+    speed whose stop, after that hold, lands on the goal (not the one a period's hold would)."""
+    plan = StepPlan.build(MotionLimits(3.0, 4.0, 4.0), loop, 0.05)
+    v0 = 2.0
+    wanted = v0 - 0.9 * 4.0 * hold  # braking at 90 % of the limit: beyond a period's reach in 70 ms
+    remaining = plan.stop_position(v0, wanted, hold)
+    target = plan.target_speed(remaining, v0, hold=hold)
+    assert target == pytest.approx(wanted, abs=1e-6)
+    assert abs(plan.target_speed(remaining, v0) - wanted) > 1e-3  # the period's hold is another speed
+    if not isinstance(loop, FirstOrder):
+        return  # an ideal loop or a rate limit stops from 0.1 m/s as far in any hold
+    # Stopping within this hold lands within snap of the goal: stop exactly.
+    slow = 0.1
+    assert plan.reachable(slow, hold)[0] <= 0.0
+    at_stop = plan.stop_position(slow, 0.0, hold)
+    assert plan.target_speed(at_stop + 1e-4, slow, hold=hold, snap=2e-4) == 0.0
+    assert abs(plan.stop_position(slow, 0.0) - at_stop) > 3e-4  # only this hold's stop is that close
+
+
+@given(
+    distance=st.floats(0.05, 20.0),
+    v0=st.floats(0.0, 3.0),
+    loop=st.sampled_from(LOOPS),
+    hold=st.sampled_from([None, 0.03, 0.07]),
+)
+@settings(max_examples=200)
+def test_the_root_search_takes_a_handful_of_evaluations(
+    distance: float, v0: float, loop: SpeedLoop, hold: float | None
+) -> None:
+    """Illinois regula falsi: 6-11 evaluations of the stop where bisection took about 45 (a
+    braking period through a first-order loop cost milliseconds)."""
+    plan = StepPlan.build(MotionLimits(3.0, 4.0, 4.0), loop, 0.05)
+    calls = 0
+    stop_position = plan.stop_position
+
+    def counted(*args: float | None) -> float:
+        nonlocal calls
+        calls += 1
+        return stop_position(*args)  # type: ignore[arg-type]
+
+    object.__setattr__(plan, "stop_position", counted)
+    plan.target_speed(distance, v0, hold=hold)
+    assert calls <= 16
