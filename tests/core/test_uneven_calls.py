@@ -19,10 +19,12 @@ from tests.helpers import exact_ut
 
 
 def _brute_force(loop: SpeedLoop, rate: float, holds: tuple[float, float], delay: float, rising: bool) -> float:
-    """The same ratio from a fine simulation of many holds (1e-4 s steps), no profile tables."""
-    sign, dt, v = (1.0 if rising else -1.0), 1e-4, (1.0 if rising else 10.0)  # never through rest
+    """The same ratio from a fine simulation of several holds (1e-4 s steps), no profile tables."""
+    sign, dt = (1.0 if rising else -1.0), 1e-4
+    cycles = 8
+    v = 1.0 if rising else 30.0 + cycles * rate * sum(holds)  # never near rest, braking never reversing
     speeds, hold_ends, t, k = [v], [0.0], 0.0, 0
-    while t < 20 * sum(holds):
+    while t < cycles * sum(holds) - 1e-9:
         hold = holds[k % 2]
         u = loop.command_for(v, v + sign * rate * hold, hold)
         for _ in range(round(hold / dt)):
@@ -35,7 +37,8 @@ def _brute_force(loop: SpeedLoop, rate: float, holds: tuple[float, float], delay
         return speeds[round(x / dt)]
 
     worst = 1.0
-    for start, end in itertools.pairwise(hold_ends[4:-3]):  # the calls: holds, earlier by the delay
+    first = 2 + 2 * math.ceil(delay / sum(holds))  # windows whose start the simulation covers
+    for start, end in itertools.pairwise(hold_ends[first:-1]):  # the calls: holds, earlier by the delay
         moved = sign * (speed_at(end - delay) - speed_at(start - delay))
         worst = max(worst, moved / (rate * (end - start)))
     return worst
@@ -44,14 +47,17 @@ def _brute_force(loop: SpeedLoop, rate: float, holds: tuple[float, float], delay
 @given(
     tau_up=st.floats(0.03, 0.3),
     tau_down=st.floats(0.03, 0.3),
-    period=st.sampled_from([0.025, 0.05]),
+    rest_gain=st.sampled_from([1.0, 0.2]),
+    period=st.sampled_from([0.025, 0.05, 0.2]),
     delay_periods=st.integers(0, 12),
     rising=st.booleans(),
 )
 def test_the_factor_is_what_a_fine_simulation_of_the_calls_sees(
-    tau_up: float, tau_down: float, period: float, delay_periods: int, rising: bool
+    tau_up: float, tau_down: float, rest_gain: float, period: float, delay_periods: int, rising: bool
 ) -> None:
-    loop = FirstOrder(tau_up=tau_up, tau_down=tau_down, saturation=50.0)
+    """Any first-order loop, a slow start from rest included (the ramp runs clear of rest), at
+    40, 20 and 5 Hz, with any delay."""
+    loop = FirstOrder(tau_up=tau_up, tau_down=tau_down, saturation=50.0, rest_gain=rest_gain, rest_speed=0.1)
     holds = (round(1.2 * period, 4), round(0.8 * period, 4))
     delay = delay_periods * period / 5  # whole steps of the simulation (1e-4 s)
     factor = window_factor(loop, 4.0, holds, rising=rising, delay=delay)

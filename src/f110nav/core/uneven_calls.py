@@ -26,27 +26,33 @@ def window_factor(loop: SpeedLoop, rate: float, holds: tuple[float, float], *, r
     1.0: the calls see no excess.
     """
     h1, h2 = holds
-    if not (h1 > 0.0 and h2 > 0.0 and rate > 0.0) or abs(h1 - h2) <= 1e-9 * (h1 + h2):
-        return 1.0
     sign = 1.0 if rising else -1.0
     cycle = h1 + h2
-    base = 1.0 if rising else 1.0 + rate * cycle  # m/s: the cycle stays clear of rest (a slow start)
-    # Each hold of a cycle: its start [s], the speed then [m/s], the command held.
-    starts = []
-    for start, hold in ((0.0, h1), (h1, h2)):
-        v0 = base + sign * rate * start
-        starts.append((start, v0, loop.command_for(v0, v0 + sign * rate * hold, hold)))
+    drift = sign * rate * cycle  # m/s: the speed's change over a cycle of two holds
+    # Clear of rest (where a loop may start slower): speeds above 1 m/s, and, braking, commands
+    # that do not yet reverse (a loop may follow a command against its motion slower too).
+    base = 1.0 if rising else 1.0 + rate * cycle  # m/s, the speed at the cycle's start
+    starts: list[tuple[float, float, float]] = []  # per hold: its start [s], speed then [m/s], command
+    for _ in range(2):
+        starts = []
+        for start, hold in ((0.0, h1), (h1, h2)):
+            v0 = base + sign * rate * start
+            starts.append((start, v0, loop.command_for(v0, v0 + sign * rate * hold, hold)))
+        reversing = min(u for _, _, u in starts)
+        if rising or reversing >= 1.0:
+            break
+        base += 1.0 - reversing
 
-    def change(x: float) -> float:
-        """The speed's change [m/s] from a cycle's start to x [s] (any x: cycles repeat)."""
+    def speed(x: float) -> float:
+        """The speed [m/s] at x [s] from a cycle's start (any x: the cycles repeat, `drift` apart)."""
         turns = math.floor(x / cycle)
         x -= turns * cycle
         start, v0, u = starts[1] if x >= h1 else starts[0]
-        return turns * sign * rate * cycle + loop.propagate(v0, u, x - start)[0] - base
+        return turns * drift + loop.propagate(v0, u, x - start)[0]
 
     worst = 1.0
     # The interval from a call to the next is its command's hold, earlier by the delay.
     for begin, length in ((-delay, h1), (h1 - delay, h2)):
-        moved = sign * (change(begin + length) - change(begin))
+        moved = sign * (speed(begin + length) - speed(begin))
         worst = max(worst, moved / (rate * length))
     return worst if worst > 1.0 + 1e-9 else 1.0  # rounding is no excess
