@@ -513,7 +513,7 @@ class Navigation:
         if self._goal is None:
             return self._hold(now, Phase.IDLE, "no goal")
         goal = self._goal
-        hold = self._hold_time()
+        hold, alternation = self._call_pattern()
         replanned = self._sync_model()
         measured_at, measured, measured_speed, uncertainty = self._measurement()
         position, speed = predict(
@@ -559,7 +559,7 @@ class Navigation:
         since = self._since + hold - self._target_hold if previous is not None else None
         if since is not None and not math.isfinite(since):
             since = None
-        target = self._plan_for_calls().target_speed(
+        target = self._plan_for_calls(alternation).target_speed(
             to_go, speed, snap=_SNAP * self.tolerance, hold=hold, previous=previous, since=since
         )
         self._target_hold = hold
@@ -586,15 +586,19 @@ class Navigation:
         """How long the next command will hold [s]: the time to the next `run` call, predicted
         from the recent call times (a steady clock, or one that alternates, as a gym stepping
         10 ms physics under a 40 Hz loop does: 30, 20, 30 ms); the nominal period until known."""
+        return self._call_pattern()[0]
+
+    def _call_pattern(self) -> tuple[float, tuple[float, float] | None]:
+        """The next hold [s] (`_hold_time`), and the two holds that alternate, if they do."""
         calls = self._calls
         if len(calls) < 5:
-            return self.period
+            return self.period, None
         key = self._hold_cache
         if key is not None and key[:3] == (len(calls), calls[-1], self.period):
-            return key[3]  # asked again before the next call (every odometry message asks)
+            return key[3], key[4]  # asked again before the next call (every odometry message asks)
         hold, alternation = self._predict_hold(calls)
         self._hold_cache = (len(calls), calls[-1], self.period, hold, alternation)
-        return hold
+        return hold, alternation
 
     def _predict_hold(self, calls: deque[float]) -> tuple[float, tuple[float, float] | None]:
         """The next hold [s], and the two holds that alternate (this one first), if they do."""
@@ -607,12 +611,10 @@ class Navigation:
             return gaps[-2], (gaps[-2], gaps[-1])
         return statistics.median(gaps), None
 
-    def _plan_for_calls(self) -> StepPlan:
-        """The plan, its accel and decel derated when the calls alternate: a short interval
-        between calls can take the front of a long hold, where a lagging loop moves the speed
-        faster than the hold's average (see uneven_calls)."""
-        self._hold_time()
-        alternation = self._hold_cache[4] if self._hold_cache is not None else None
+    def _plan_for_calls(self, alternation: tuple[float, float] | None) -> StepPlan:
+        """The plan, its accel and decel derated when the calls alternate (`alternation`: the
+        two holds [s]): a short interval between calls can take the front of a long hold, where
+        a lagging loop moves the speed faster than the hold's average (see uneven_calls)."""
         if alternation is None:
             return self._plan
         cached = self._call_plan
