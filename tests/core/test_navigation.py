@@ -239,7 +239,7 @@ class _SlowStartLearner:
     """A learner that holds a first-order loop with a slow start from rest (what timing jitter
     over DDS once made the learner see in a rate-limited car), confirmed or not."""
 
-    active, offset, braking_seen = True, 0.0, False
+    active, offset = True, 0.0
 
     def __init__(self, confirmed: bool) -> None:
         self.confirmed = confirmed

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -46,7 +46,8 @@ _T = TypeVar("_T")
 
 #: Parameters: dead-time offset [s], ln tau_up, ln (tau_down / tau_up), ln saturation, ln rest_gain,
 #: ln odometry gain. The braking constant is carried as a ratio to the one speeding up: what an
-#: acceleration shows of the loop's speed holds for its braking too, until braking says otherwise.
+#: acceleration shows of the loop's speed holds for its braking too, until braking says otherwise
+#: (with a told first-order loop, the told braking constant until then: see `_braking_cap`).
 _N = 6
 #: Below this time constant [s] a learned loop is a rate limit (its lag is below a 5 ms tick).
 RATE_LIMITED_TAU_S = 0.004
@@ -190,7 +191,6 @@ class CarLearner:
         self._score_told = math.inf
         self._score_learned = math.inf
         self._fitted_on = 0
-        self._braking_seen = 0  # rows of the data window in which the speed fell visibly
         self._active = False
         self._lead_cache: tuple[SpeedLoop, SpeedLoop] | None = None  # (loop, its lead loop)
         self._loop_cache: tuple[tuple[float, ...], SpeedLoop] | None = None
@@ -221,12 +221,6 @@ class CarLearner:
         if self._loop_cache is None or self._loop_cache[0] != key:
             self._loop_cache = (key, self._as_loop(self._best))
         return self._loop_cache[1]
-
-    @property
-    def braking_seen(self) -> bool:
-        """Does the last fit's data window show the car brake (so its braking constant is the
-        data's, not the prior's guess from how it speeds up)?"""
-        return self._braking_seen >= _MIN_HORIZONS // 2
 
     def lead_loop(self, *, known: bool) -> SpeedLoop:
         """The loop to turn a target speed into a command with, while speeding up.
@@ -412,6 +406,8 @@ class CarLearner:
         noise_v = noise_v + (0.03 * change) ** 2
         noise_s = noise_s + (0.03 * change * (data[:, 2] - data[:, 0])) ** 2 + (0.001 * np.abs(data[:, 4])) ** 2
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
+        pin = self._braking_pin()
+        bound = self._bounds(pin)
         problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
         units, batch = math.inf, BATCH  # one batch of candidates a step
         if cadence < SLICED_BELOW_S:  # fast rates: the batch in slices of `units` (sliced_cost)
@@ -433,13 +429,13 @@ class CarLearner:
             for kind in _kinds(centre):
                 kind[0] = offset
                 grid.append(kind)
-            for ratio in (0.25, 0.5, 2.0, 4.0, 8.0):  # braking faster or slower than speeding up
+            for ratio in (0.25, 0.5, 2.0, 4.0, 8.0) if pin is None else ():  # braking faster or slower
                 p = centre.copy()
                 p[0] = offset
                 p[2] += math.log(ratio)
                 grid.append(p)
         grid.append(centre.copy())  # what is in use competes too: a fit never makes it worse
-        candidates = np.clip(np.array(grid), self._lower, self._upper)
+        candidates = bound(np.array(grid))
         costs = np.empty(len(candidates))
         for i in range(0, len(candidates), batch):
             costs[i : i + batch] = yield from problem.sliced_cost(candidates[i : i + batch], units)
@@ -449,7 +445,7 @@ class CarLearner:
         # steps quartering each round (the quick fit refines the dead time and the loop's
         # speed only: both constants and the rate together).
         steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.5, 0.3, 0.7, 0.02])
-        moves = list(range(_N)) if full else [0, 1, 2, 3]
+        moves = [k for k in (range(_N) if full else (0, 1, 2, 3)) if k != 2 or pin is None]
         # The odometry's gain shows only where the speed holds still (at cruise): an
         # acceleration is explained as well by a slower loop read a little high.
         steady = np.abs(data[:, 3]) <= 0.02 * np.abs(data[:, 5]) + 0.005
@@ -473,7 +469,7 @@ class CarLearner:
                         p[0] += size * steps[0]
                         p[k] += sign * size * steps[k]
                         trial.append(p)
-            trials = np.clip(np.array(trial), self._lower, self._upper)
+            trials = bound(np.array(trial))
             if math.isfinite(units):  # fast rates: the trials in slices
                 trial_costs = np.empty(len(trials))
                 for j in range(0, len(trials), batch):
@@ -493,11 +489,6 @@ class CarLearner:
             current_cost = float(problem.cost(self._best[None, :])[0])
         self._model = None
         self._fitted_on = n
-        # Braking seen in the data window (not only this fit's share of it: a quick fit on a
-        # drive's first horizons sees no braking, yet the last goal's is still in the window).
-        window = np.array(self._data)
-        falls = window[:, 3] * np.sign(window[:, 1])  # the speed's change toward rest is negative
-        self._braking_seen = int(np.count_nonzero(falls < -(0.05 + 0.1 * np.abs(window[:, 1]))))
         if told_cost / n > _TOLD_OFF and best_cost < _BETTER * told_cost:
             self._active = True  # the data show the told model is off, and the fit explains them
         elif self._active and told_cost < _BETTER * current_cost:
@@ -507,6 +498,39 @@ class CarLearner:
         self._best = best
         self._score_told = told_cost / n
         self._score_learned = best_cost / n
+
+    def _braking_pin(self) -> float | None:
+        """The braking constant a fit must hold [ln s], or None to fit it.
+
+        Until the data window shows the car brake (not only this fit's share of it: a quick fit
+        on a drive's first horizons sees none, yet the last goal's braking is still in the
+        window), a fit's braking constant is the prior's guess: the told ratio to how it speeds
+        up, which the fit moved. An ESC car whose dead time was told 30 % short was fitted a
+        slower loop, its braking led by the slower constant: 42 % past the deceleration limit.
+        A told first-order loop states how the car brakes: until braking is seen, every
+        candidate brakes with the told constant, so command and prediction share one model
+        that braking has not contradicted. A told rate limit says nothing of braking lag: the
+        guess stands.
+        """
+        told = self.told_loop.inner if isinstance(self.told_loop, Scaled) else self.told_loop
+        if not isinstance(told, FirstOrder) or not self._data:
+            return None
+        window = np.array(self._data)
+        falls = window[:, 3] * np.sign(window[:, 1])  # the speed's change toward rest is negative
+        seen = int(np.count_nonzero(falls < -(0.05 + 0.1 * np.abs(window[:, 1]))))
+        return None if seen >= _MIN_HORIZONS // 2 else math.log(told.tau_down)
+
+    def _bounds(self, braking_pin: float | None) -> Callable[[Array], Array]:
+        """Candidates (rows of parameters) into the bounds, braking with `braking_pin` if given."""
+        lower, upper = self._lower, self._upper
+
+        def bound(candidates: Array) -> Array:
+            if braking_pin is not None:  # ln tau_down = ln tau_up + ln ratio
+                candidates = candidates.copy()
+                candidates[:, 2] = braking_pin - candidates[:, 1]
+            return np.clip(candidates, lower, upper)
+
+        return bound
 
     def _informative(self, start: float, end: float, v0: float) -> bool:
         """Does any model predict a change over (start, end] that the odometry can see? (Not at

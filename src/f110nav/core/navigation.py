@@ -22,7 +22,7 @@ from f110nav.core.estimator import ArcEstimator, EstimatorConfig, Verdict, odome
 from f110nav.core.learning import CarLearner, LearnedModel
 from f110nav.core.limits import Latency, MotionLimits, validate_control_rate
 from f110nav.core.prediction import CommandHistory, predict
-from f110nav.core.speed_loop import FirstOrder, RateLimited, Scaled, SpeedLoop
+from f110nav.core.speed_loop import RateLimited, Scaled, SpeedLoop
 from f110nav.core.uneven_calls import window_factor
 from f110nav.errors import ConfigError, require_number, require_range
 
@@ -566,10 +566,8 @@ class Navigation:
         # Speeding up, the command assumes the car may be faster than the model (it only gets
         # there later if not); slowing down it assumes the model, since less lead would overshoot.
         speeding_up = abs(target) > abs(speed) and target * speed >= 0.0
-        if speeding_up:
-            velocity = self._lead_loop().command_for(speed, target, hold)
-        else:
-            velocity = self._braking_command(speed, target, hold)
+        loop = self._lead_loop() if speeding_up else self._loop
+        velocity = loop.command_for(speed, target, hold)
         if not math.isfinite(velocity):  # defensive: never let a non-finite value reach the car
             return self._hold(now, Phase.STALE, "internal error: non-finite command", position, speed)
         self._watch_for_limit_cycle(velocity)
@@ -679,24 +677,6 @@ class Navigation:
         if self._learner is None:
             return self._loop
         return self._learner.lead_loop(known=self.model_known)
-
-    def _braking_command(self, speed: float, target: float, hold: float) -> float:
-        """The command that slows the car from `speed` to `target` [m/s] in `hold` [s].
-
-        A learned model that has not seen the car brake has its braking constant from the
-        prior (the told ratio to how it speeds up, which the fit moved): an ESC car whose dead
-        time was told 30 % short was fitted a slower loop and braked 42 % past the limit. A told
-        first-order loop states how the car brakes: until the data show braking, the command
-        leads no more than the told loop's would. (A told rate limit says nothing of braking
-        lag: the learned guess stands.)
-        """
-        velocity = self._loop.command_for(speed, target, hold)
-        learner = self._learner
-        told = self.speed_loop
-        if learner is None or not learner.active or learner.braking_seen or not isinstance(told, FirstOrder):
-            return velocity
-        told_velocity = told.command_for(speed, target, hold)
-        return told_velocity if abs(told_velocity - target) < abs(velocity - target) else velocity
 
     def _settled(self, speed: float) -> bool:
         """Nothing left to move the car: the model rolls it no further than 1 % of tolerance."""
