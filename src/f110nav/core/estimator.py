@@ -277,6 +277,7 @@ class ArcEstimator:
         *,
         jump_threshold: float = 0.5,
         noise: OdometryNoise | None = None,
+        clock: StampClock | None = None,
     ) -> None:
         self.config = config
         self._loop = loop
@@ -291,7 +292,9 @@ class ArcEstimator:
         # covariance [[pss, psv], [psv, pvv]]
         self._pss = self._psv = self._pvv = 0.0
         self._pending: list[float] = []  # innovations [m] of the consecutive outliers so far
-        self._clock = StampClock() if config.regular_stamps else None
+        if clock is None and config.regular_stamps:
+            clock = StampClock()
+        self._clock = clock if config.regular_stamps else None
         self._resting = False
         self.jump_position = 0.0  # m: where the car is (estimated) when a jump is reported
         self.jump_size = 0.0  # m: measured minus predicted position at the jump
@@ -319,6 +322,11 @@ class ArcEstimator:
         self._loop = loop
         if self._t is not None:
             self._t += shift
+
+    @property
+    def clock(self) -> StampClock | None:
+        """The stamp clock (what the stamps showed of the sensor's clock; no model in it)."""
+        return self._clock
 
     def smooth_time(self, time: float, position: float | None = None, speed: float | None = None) -> float:
         """The measurement time [s] to use for a message whose stamp gives `time` [s], which
@@ -387,6 +395,7 @@ class ArcEstimator:
             if measured is not None:
                 jitter = max(measured, _MIN_JITTER)
             jitter *= self._clock.residual_factor  # what is left of it after smoothing
+        self.noise.time_std = jitter  # the learner weighs its horizons by it too
         r_ss = self.noise.position_var + (abs(speed) * jitter) ** 2
         return r_ss, self.noise.speed_var(speed)
 

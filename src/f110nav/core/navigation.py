@@ -263,11 +263,15 @@ class Navigation:
         self._playback = _Playback()  # commands of the open-loop move under way
         self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
 
-    def _new_estimator(self) -> ArcEstimator | None:
+    def _new_estimator(self, *, keep_clock: bool = False) -> ArcEstimator | None:
+        """A fresh estimator for the model in use; `keep_clock`: with the stamp clock fitted so
+        far (a new model of the car changes nothing of the sensor's clock: restarted, the
+        clock's first messages passed ±10 ms of stamp jitter through unsmoothed)."""
         config = self._estimator_config
         if config is None:
             return None
-        return ArcEstimator(config, self._loop, jump_threshold=self._jump_threshold, noise=self._noise)
+        clock = self._estimator.clock if keep_clock and self._estimator is not None else None
+        return ArcEstimator(config, self._loop, jump_threshold=self._jump_threshold, noise=self._noise, clock=clock)
 
     # -- inputs ---------------------------------------------------------------------------
     def set_goal(self, distance: float, curvature: float = 0.0) -> None:
@@ -665,7 +669,7 @@ class Navigation:
             self._loop = loop
             self._plan = StepPlan.build(self.limits, loop, self.period)
         if self._estimator is not None:
-            self._estimator = self._new_estimator()
+            self._estimator = self._new_estimator(keep_clock=True)
         return True
 
     def _unsure_model(self) -> bool:
