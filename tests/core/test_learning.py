@@ -236,3 +236,48 @@ def test_braking_uses_the_told_constant_until_the_car_is_seen_braking(rate: floa
     assert result.completed and abs(result.final_error_m) < 1e-3
     assert result.max_accel_mps2 <= 1.01 * limits.max_accel
     assert result.max_decel_mps2 <= 1.01 * limits.max_decel
+
+
+def test_a_car_told_exactly_keeps_its_model_under_stamp_jitter() -> None:
+    """The `real-car` profile told exactly, its odometry stamps jittered by +-10 ms (and 5 %
+    dropped): the horizons' ends are timed to that error, so the told model explains them to the
+    noise and a fit to the jitter is not used instead (6 of these 12 drives did, told model
+    scored up to 5.7 x the noise, before the time error was part of the horizons' noise)."""
+    from f110nav.sim import OdometryErrors, OdometryFaults, load_car, navigation_for, run_drive
+
+    odometry = OdometryErrors(position_noise=0.002, heading_noise=0.002, speed_noise=0.02, scale_error=0.025)
+    car = load_car("real-car").with_changes(odometry=odometry, faults=OdometryFaults(drop_rate=0.05, stamp_jitter=0.01))
+    limits = MotionLimits(1.0, 4.0, 4.0)
+    active, scores = 0, []
+    for seed in range(12):
+        nav = navigation_for(car, limits, 20.0)
+        result = run_drive(nav, car, distance=2.0, limits=limits, control_rate=20.0, seed=seed)
+        assert result.completed
+        learner = nav._learner
+        assert learner is not None
+        active += learner.active
+        scores.append(learner.model().score_told)
+    assert active <= 3
+    assert max(scores) <= 4.0
+
+
+def test_a_new_model_keeps_the_stamp_clock() -> None:
+    """The stamp clock is what the stamps showed of the sensor's clock: a learned model changes
+    nothing of it (restarted, its first messages passed the stamps' jitter through unsmoothed)."""
+    from f110nav import Latency
+    from f110nav.sim import run_drive
+
+    loop = FirstOrder(tau_up=0.15, tau_down=0.10, saturation=6.0)
+    car = exact_ut().with_changes(speed_loop=loop, latency=Latency(0.085 * 1.3, 0.085 * 1.3))
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    nav = Navigation(limits, Latency(0.085, 0.085), 20.0, speed_loop=loop.with_max_command(8.0), adapt=True)
+    clocks: list[Any] = []
+
+    def watch(t: float, nav: Any) -> None:
+        if nav._estimator.clock is not (clocks[-1] if clocks else None):
+            clocks.append(nav._estimator.clock)
+
+    run_drive(nav, car, distance=1.0, limits=limits, control_rate=20.0, on_tick=watch)
+    learner = nav._learner
+    assert learner is not None and learner.active  # the model changed during the drive
+    assert len(clocks) == 1 and clocks[0] is not None

@@ -92,6 +92,10 @@ _BETTER = 0.6
 #: ... and the told model misses the data by more than the noise (its mean squared
 #: normalized error above this).
 _TOLD_OFF = 2.0
+#: ... and by more than a fit of every parameter gains on noise alone (chi-squared of _N
+#: degrees of freedom, 95 %: on 7 horizons of an exactly told car with 10 ms of stamp jitter,
+#: the fit explained them 3x better than the truth).
+_EVIDENCE = 12.6
 #: A fit that explains the data to this (mean squared normalized error) confirms its model:
 #: commands then lead with it fully.
 _CONFIRMED = 4.0
@@ -178,12 +182,15 @@ class CarLearner:
         self._told, self._prior_sd = _prior(loop, latency, period)
         self._told = np.clip(self._told, self._lower, self._upper)
         self._horizon = max(latency.total + period, 2.0 * period, 0.05)
-        self._recent: deque[tuple[float, float, float]] = deque()  # (time [s], position [m], speed [m/s])
+        # (time [s], position [m], speed [m/s], variance of the time [s^2]: noise.time_std then)
+        self._recent: deque[tuple[float, float, float, float]] = deque()
         self._commands: deque[tuple[float, float]] = deque()  # (effect time [s], velocity [m/s])
         self._merged = 1  # commands averaged into the newest entry of _commands
         self._last_command = (-math.inf, 0.0)  # the newest command as sent (effect time [s], velocity)
         self._history = CommandHistory(horizon=2.0 * self._horizon + 2.0 * span + 1.0)  # the same, for `predict`
-        self._data: deque[tuple[float, float, float, float, float, float]] = deque(maxlen=_WINDOW)
+        # (t0, v0, t1, dv, ds, v1, var_dv, var_ds): a horizon (see _Problem), and the variance
+        # its ends' time errors add to its speed change [m^2/s^2] and its distance [m^2].
+        self._data: deque[tuple[float, float, float, float, float, float, float, float]] = deque(maxlen=_WINDOW)
         self._new = 0  # informative horizons since the last fit started
         self._fit: Iterator[None] | None = None
         self._fit_cadence = period  # [s] how often step() was called when the fit in progress began
@@ -301,7 +308,7 @@ class CarLearner:
         recent = self._recent
         if recent and time <= recent[-1][0]:
             return
-        recent.append((time, position, speed))
+        recent.append((time, position, speed, self.noise.time_std**2))
         start = None
         while len(recent) > 1 and recent[1][0] <= time - self._horizon:
             recent.popleft()
@@ -314,10 +321,14 @@ class CarLearner:
             return  # no horizon yet, or commands we did not send were in effect
         if self._data and time - self._data[-1][2] < _RECORD_STEP_S - TIME_EPS:
             return  # fast odometry: horizons this far apart carry what the others would
-        t0, s0, v0 = start
+        t0, s0, v0, q0 = start
         if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
             return
-        self._data.append((t0, v0, time, speed - v0, position - s0, speed))
+        # Each end is read off by the motion during its time error (the odometry's own accelerations).
+        q1 = recent[-1][3]
+        var_dv = q0 * _accel(recent[0], recent[1]) ** 2 + q1 * _accel(recent[-2], recent[-1]) ** 2
+        var_ds = q0 * v0**2 + q1 * speed**2
+        self._data.append((t0, v0, time, speed - v0, position - s0, speed, var_dv, var_ds))
         self._new += 1
         # A horizon the model in use misses by far (braking far weaker than it thinks, say)
         # calls for a refit now, not after the usual count.
@@ -325,7 +336,8 @@ class CarLearner:
             position=0.0, speed=v0, measured_at=t0 - self.offset, until=time - self.offset,
             history=self._history, loop=self.loop(),
         )  # fmt: skip
-        miss = (v_pred - speed) ** 2 / (2.0 * self.noise.speed_var(speed) + (0.03 * (speed - v0)) ** 2)
+        var = 2.0 * self.noise.speed_var(speed) + (0.03 * (speed - v0)) ** 2 + var_dv
+        miss = (v_pred - speed) ** 2 / var
         if miss > _SURPRISE * self._noise_share() and self._fit is None:
             self._new = max(self._new, _REFIT_AFTER)
 
@@ -337,13 +349,14 @@ class CarLearner:
         if not rows:
             return 0.0
         total = 0.0
-        for t0, v0, t1, dv, _, _ in rows:
+        for t0, v0, t1, dv, _, _, var_dv, _ in rows:
             _, v_pred = predict(
                 position=0.0, speed=v0, measured_at=t0 - self.offset, until=t1 - self.offset,
                 history=self._history, loop=loop,
             )  # fmt: skip
             speed = v0 + dv
-            total += (v_pred - speed) ** 2 / (2.0 * self.noise.speed_var(speed) + (0.03 * dv) ** 2)
+            var = 2.0 * self.noise.speed_var(speed) + (0.03 * dv) ** 2 + var_dv
+            total += (v_pred - speed) ** 2 / var
         return total / len(rows) / self._noise_share()
 
     def _noise_share(self) -> float:
@@ -359,7 +372,7 @@ class CarLearner:
 
     def shift(self, offset: float) -> None:
         """Move the position coordinate by `offset` [m] (a new goal's arc)."""
-        self._recent = deque((t, s + offset, v) for t, s, v in self._recent)
+        self._recent = deque((t, s + offset, v, q) for t, s, v, q in self._recent)
 
     def forget_recent(self) -> None:
         """The odometry jumped or was reset: no horizon may span it."""
@@ -405,6 +418,12 @@ class CarLearner:
         change = np.abs(data[:, 3])
         noise_v = noise_v + (0.03 * change) ** 2
         noise_s = noise_s + (0.03 * change * (data[:, 2] - data[:, 0])) ** 2 + (0.001 * np.abs(data[:, 4])) ** 2
+        # A horizon's two ends are timed to the odometry's time error: its speeds and positions
+        # are off by the motion in that time (without it the told model of a car with 10 ms of
+        # stamp jitter missed a horizon at the start of motion by 25x its noise, and a fit to
+        # the jitter was used instead of the true model).
+        noise_v = noise_v + data[:, 6]
+        noise_s = noise_s + data[:, 7]
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
         pin = self._braking_pin()
         bound = self._bounds(pin)
@@ -489,7 +508,7 @@ class CarLearner:
             current_cost = float(problem.cost(self._best[None, :])[0])
         self._model = None
         self._fitted_on = n
-        if told_cost / n > _TOLD_OFF and best_cost < _BETTER * told_cost:
+        if told_cost / n > _TOLD_OFF and best_cost < _BETTER * told_cost and told_cost - best_cost > _EVIDENCE:
             self._active = True  # the data show the told model is off, and the fit explains them
         elif self._active and told_cost < _BETTER * current_cost:
             self._active = False  # the told model explains these data clearly better: back to it
@@ -559,6 +578,11 @@ class CarLearner:
         else:
             loop = FirstOrder(tau_up, tau_down, sat, max_command=self._max_command, rest_gain=rest)
         return loop if gain == 1.0 else Scaled(loop, gain)
+
+
+def _accel(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    """The acceleration [m/s^2] between two odometry messages (time [s], position, speed [m/s])."""
+    return (b[2] - a[2]) / (b[0] - a[0])
 
 
 def _prior(loop: SpeedLoop, latency: Latency, period: float) -> tuple[Array, Array]:

@@ -6,7 +6,9 @@ trust a model that is a little off over a measurement that is right; 0.5 mm conf
 car with 5 mm of noise makes it chase the noise. While the car stands (nothing commanded), the
 position changes from message to message by noise alone, and the speed is noise alone: both
 are measured then, and replace the configured values from _SAMPLES messages on. The relative
-speed noise (which only shows while moving) stays as configured.
+speed noise (which only shows while moving) stays as configured. The error of the message
+times (stamp jitter, what smoothing leaves of it) is the estimator's to measure: it sets
+`time_std`.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ class OdometryNoise:
         self._prior_position_var = position_noise**2
         self._prior_floor_var = speed_noise_floor**2
         self.speed_noise = speed_noise
+        self.time_std = 0.0  # [s] error of one message's time, as the estimator last judged it
         self._last: float | None = None
         self._position_var = 0.0
         self._speed_var = 0.0
