@@ -281,3 +281,23 @@ def test_a_new_model_keeps_the_stamp_clock() -> None:
     learner = nav._learner
     assert learner is not None and learner.active  # the model changed during the drive
     assert len(clocks) == 1 and clocks[0] is not None
+
+
+@pytest.mark.parametrize("distance", [0.5, 2.0])
+def test_a_learned_model_leads_fully_only_once_two_fits_agree_on_it(distance: float) -> None:
+    """An ESC car whose dead time is 30 % shorter than told, at 40 Hz: the 12-horizon fit trades
+    the dead time for a loop 40 % slower than the car's and explains the data to 1.2x the noise;
+    led fully through it (as confirmed), the car accelerated 5.3 % past the limit."""
+    from f110nav import Latency
+    from f110nav.sim import run_drive
+
+    loop = FirstOrder(tau_up=0.15, tau_down=0.10, saturation=6.0)
+    car = exact_ut().with_changes(speed_loop=loop, latency=Latency(0.085 * 0.7, 0.085 * 0.7))
+    limits = MotionLimits(1.0, 4.0, 4.0)
+    nav = Navigation(limits, Latency(0.085, 0.085), 40.0, speed_loop=loop.with_max_command(8.0), adapt=True)
+    result = run_drive(nav, car, distance=distance, limits=limits, control_rate=40.0)
+    assert result.completed and abs(result.final_error_m) < 1e-3
+    assert result.max_accel_mps2 <= 1.01 * limits.max_accel
+    assert result.max_decel_mps2 <= 1.01 * limits.max_decel
+    learner = nav._learner
+    assert learner is not None and learner.active and learner.confirmed  # it did learn the car

@@ -199,6 +199,7 @@ class CarLearner:
         self._score_learned = math.inf
         self._fitted_on = 0
         self._active = False
+        self._settled = False  # did the last fit agree with the one before it (`_agree`)?
         self._lead_cache: tuple[SpeedLoop, SpeedLoop] | None = None  # (loop, its lead loop)
         self._loop_cache: tuple[tuple[float, ...], SpeedLoop] | None = None
         self._model: LearnedModel | None = None
@@ -211,9 +212,14 @@ class CarLearner:
 
     @property
     def confirmed(self) -> bool:
-        """Does the model in use explain the car to near its noise, on enough data?"""
+        """Does the model in use explain the car to near its noise, on enough data, and (a
+        learned one) did the last two fits agree on it? A dead time and a loop's lag trade
+        against each other: on 12 horizons an ESC car whose dead time was told 30 % long was
+        fitted a loop 40 % slower than it is, explaining the data to 1.2x the noise; led fully
+        through it, the car accelerated 5 % past the limit. The next fit moved it by 25 %."""
         score = self._score_learned if self._active else self._score_told
-        return score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
+        enough = score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
+        return enough and (self._settled or not self._active)
 
     @property
     def offset(self) -> float:
@@ -513,7 +519,9 @@ class CarLearner:
         elif self._active and told_cost < _BETTER * current_cost:
             self._active = False  # the told model explains these data clearly better: back to it
         elif self._active and best_cost >= current_cost:
+            self._settled = True  # the new data found nothing better than what is in use
             return  # data that tell the models apart no better than before: keep what is in use
+        self._settled = _agree(self._best, best)
         self._best = best
         self._score_told = told_cost / n
         self._score_learned = best_cost / n
@@ -578,6 +586,13 @@ class CarLearner:
         else:
             loop = FirstOrder(tau_up, tau_down, sat, max_command=self._max_command, rest_gain=rest)
         return loop if gain == 1.0 else Scaled(loop, gain)
+
+
+def _agree(a: Array, b: Array) -> bool:
+    """Do two fits' parameters give the same car (dead times within 5 ms, the loop's constants,
+    saturation and rest gain within 10 %, the odometry gains within 1 %)?"""
+    d = np.abs(a - b)
+    return bool(d[0] <= 0.005 and np.all(d[1:5] <= 0.1) and d[5] <= 0.01)
 
 
 def _accel(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
