@@ -1,4 +1,4 @@
-"""Stop accuracy on a faulty real car: f110nav with and without its estimator, and the seeds.
+"""Stop accuracy on a faulty real car: f110nav with and without its estimator and its learning, and the seeds.
 
 The `real-car` preset (85 + 85 ms latency, first-order ESC, 2.5 % odometry scale error) with
 the odometry faults of each scenario, 2 m at 1 m/s (4 m/s^2 both ways), 20 Hz, one drive per
@@ -40,7 +40,10 @@ SCENARIOS = {
         jump_x=1.0,
     ),
 }
-CONTROLLERS = ("f110nav", "f110nav --raw", "seed-1.1", "seed-1.2")
+CONTROLLERS = ("f110nav", "f110nav --fixed", "f110nav --raw", "seed-1.1", "seed-1.2")
+#: The seeds are split into this many batches: the spread of a figure over them shows how far a
+#: run on other seeds may move it (a drive near the goal is a lottery of corrections).
+BATCHES = 4
 
 
 @dataclass(frozen=True)
@@ -58,13 +61,21 @@ def run(job: Job) -> tuple[Job, float, float, bool]:
     car = make_car(job.scenario)
     controller: Controller
     if job.controller.startswith("f110nav"):
-        controller = navigation_for(car, LIMITS, RATE, raw=job.controller.endswith("--raw"))
+        controller = navigation_for(
+            car, LIMITS, RATE, raw=job.controller.endswith("--raw"), adapt=not job.controller.endswith("--fixed")
+        )
     elif job.controller == "seed-1.1":
         controller = SeedCheckpoint11(LIMITS, car.latency, RATE)
     else:
         controller = SeedCheckpoint12(LIMITS, car.latency, RATE)
     result = run_drive(controller, car, distance=2.0, limits=LIMITS, control_rate=RATE, seed=job.seed)
     return job, abs(result.final_error_m), result.excess_time_s, result.completed
+
+
+def _spread(values: np.ndarray, q: float) -> str:
+    """The q-th percentile of each batch of the seeds alone: [lowest - highest]."""
+    batches = [np.percentile(b, q) for b in np.array_split(values, BATCHES) if len(b)]
+    return f"[{min(batches):.2f} - {max(batches):.2f}]"
 
 
 def main() -> None:
@@ -80,7 +91,9 @@ def main() -> None:
     print(f"# Estimation: {len(jobs)} drives ({args.seeds} seeds per row) in {elapsed:.1f} s\n")
     print(
         "2 m at 1 m/s on `real-car` + faults, 20 Hz; T* = 2.25 s, dead time 0.17 s. "
-        "done = the controller reported done before the time limit (2 T* + 5 s).\n"
+        "done = the controller reported done before the time limit (2 T* + 5 s). `--fixed`: not "
+        f"learning (adapt=False). Brackets: the lowest and highest value over {BATCHES} batches of "
+        "the seeds, each taken alone.\n"
     )
     for scenario in SCENARIOS:
         print(f"### {scenario}\n")
@@ -94,7 +107,8 @@ def main() -> None:
             done = sum(r[3] for r in rows)
             print(
                 f"| {controller} | {np.median(err):.2f} | {np.percentile(err, 95):.2f} | {err.max():.2f} "
-                f"| {np.median(slack):.3f} | {np.percentile(slack, 95):.3f} | {done}/{len(rows)} |"
+                f"| {np.median(slack):.3f} {_spread(slack, 50)} | {np.percentile(slack, 95):.3f} {_spread(slack, 95)} "
+                f"| {done}/{len(rows)} |"
             )
         print()
 
