@@ -301,3 +301,24 @@ def test_a_learned_model_leads_fully_only_once_two_fits_agree_on_it(distance: fl
     assert result.max_decel_mps2 <= 1.01 * limits.max_decel
     learner = nav._learner
     assert learner is not None and learner.active and learner.confirmed  # it did learn the car
+
+
+def test_a_jump_of_raw_odometry_is_not_learned_as_motion() -> None:
+    """Raw odometry (no estimator to re-anchor) jumps 1 m forward mid-drive: the horizons that
+    span the jump are no motion of the car. Fitted, they made a loop of 1.5 ms 'explain' 2e4 x
+    the noise, and corrections played through it never ended the drive."""
+    from f110nav.sim import OdometryErrors, OdometryFaults, load_car, navigation_for, run_drive
+
+    odometry = OdometryErrors(position_noise=0.002, heading_noise=0.002, speed_noise=0.02)
+    car = load_car("real-car").with_changes(odometry=odometry, faults=OdometryFaults(jump_time=1.0, jump_x=1.0))
+    limits = MotionLimits(1.0, 4.0, 4.0)
+    nav = navigation_for(car, limits, 20.0, raw=True)
+    result = run_drive(nav, car, distance=2.0, limits=limits, control_rate=20.0, seed=22)
+    assert result.completed
+    learner = nav._learner
+    assert learner is not None
+    nav.learn()
+    rows = np.array(learner._data)
+    trapezoid = 0.5 * (rows[:, 1] + rows[:, 5]) * (rows[:, 2] - rows[:, 0])
+    assert np.max(np.abs(rows[:, 4] - trapezoid)) < 0.1
+    assert learner.model().score_told < 10.0

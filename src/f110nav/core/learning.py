@@ -80,6 +80,8 @@ _MIN_HORIZONS = 6
 #: apart. At 40 Hz neither changes anything; at 1 kHz a horizon spanned 250 commands and a
 #: refit was due every 20 ms, so the fit never ended.
 _RECORD_STEP_S = 0.005
+#: A horizon's distance this far [m] beyond what its two speeds allow is a jump of the odometry.
+_JUMP_M = 0.05
 #: New informative horizons that start a quick refit while driving (a full one starts whenever
 #: the car stands with new data).
 _REFIT_AFTER = 20
@@ -328,6 +330,13 @@ class CarLearner:
         if self._data and time - self._data[-1][2] < _RECORD_STEP_S - TIME_EPS:
             return  # fast odometry: horizons this far apart carry what the others would
         t0, s0, v0, q0 = start
+        span = time - t0
+        if abs(position - s0 - 0.5 * (v0 + speed) * span) > _JUMP_M + 0.5 * abs(speed - v0) * span:
+            # The distance disagrees with the speeds by more than any motion between them could:
+            # the odometry jumped (raw odometry has no estimator to re-anchor it). Fitted, a 1 m
+            # jump made a loop of 1.5 ms "explain" 2e4 x the noise, and the drive never ended.
+            self._recent = deque([recent[-1]])
+            return
         if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
             return
         # Each end is read off by the motion during its time error (the odometry's own accelerations).
