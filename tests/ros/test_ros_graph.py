@@ -28,7 +28,8 @@ def seconds_to_zero_after_killing(observer: Observer, sim: subprocess.Popen[str]
     assert observer.spin_until(lambda: bool(observer.drive) and observer.drive[-1][1] > 0.5, timeout=10)
     killed = time.time()
     stop(sim, signal.SIGKILL)
-    assert observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
+    zero = observer.spin_until(lambda: observer.drive[-1][1] == 0.0, timeout=2)
+    assert zero, f"no zero command 2 s after the odometry source died; the last: {observer.drive[-3:]}"
     return next(t for t, v, _ in observer.drive if t >= killed and v == 0.0) - killed
 
 
@@ -76,6 +77,9 @@ def test_goal_changed_mid_drive_stale_odometry_and_sigint(observer: Observer) ->
         assert observer.spin_until(lambda: nav.poll() is not None, timeout=10) and nav.returncode == 0
         observer.spin_until(lambda: False, timeout=0.5)
         assert observer.drive and observer.drive[-1][1] == 0.0
+    except AssertionError:
+        print("the nav node printed:\n" + stop(nav))  # shown with the failure
+        raise
     finally:
         stop(nav)
         stop(sim)
@@ -119,6 +123,9 @@ def test_odometry_triggered_node_answers_each_message_and_still_stops_safely(obs
         unanswered = [stamp for stamp in moving if stamp not in odometry]
         assert len(moving) > 40 and not unanswered, f"{len(unanswered)} of {len(moving)} answer no odometry"
         assert seconds_to_zero_after_killing(observer, sim) <= 0.3
+    except AssertionError:
+        print("the nav node printed:\n" + stop(nav))  # shown with the failure
+        raise
     finally:
         stop(nav)
         stop(sim)

@@ -47,7 +47,7 @@ _T = TypeVar("_T")
 #: Parameters: dead-time offset [s], ln tau_up, ln (tau_down / tau_up), ln saturation, ln rest_gain,
 #: ln odometry gain. The braking constant is carried as a ratio to the one speeding up: what an
 #: acceleration shows of the loop's speed holds for its braking too, until braking says otherwise
-#: (with a told first-order loop, the told braking constant until then: see `_braking_cap`).
+#: (with a told first-order loop, the told braking constant until then: see `_braking_pin`).
 _N = 6
 #: Below this time constant [s] a learned loop is a rate limit (its lag is below a 5 ms tick).
 RATE_LIMITED_TAU_S = 0.004
