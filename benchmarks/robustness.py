@@ -281,6 +281,25 @@ def table(outcomes: list[Outcome], controllers: list[str]) -> tuple[str, int]:
     return "\n".join(lines), failing
 
 
+def per_drive(outcomes: list[Outcome], controllers: list[str]) -> str:
+    """Counts over every drive of the matrix: a row's pass or fail can turn on one drive of
+    twelve, these move less."""
+    lines = [
+        "| controller | drives | 1st: excess > 1 % | 2nd: excess > 1 % | summed excess [%] "
+        "| 1st: slack > 10 periods | 1st: abs err > 3 mm | runaways or never at rest |",
+        "|" + "---|" * 8,
+    ]
+    for name in controllers:
+        items = [o for o in outcomes if o.case.controller == name]
+        lines.append(
+            f"| {name} | {len(items)} | {sum(o.excess[0] > 1.0 for o in items)} "
+            f"| {sum(o.excess[1] > 1.0 for o in items)} | {sum(o.excess[0] for o in items):.0f} "
+            f"| {sum(o.slack[0] > 10.0 for o in items if o.case.distance >= 0.1)} "
+            f"| {sum(o.error_mm[0] > 3.0 for o in items)} | {sum(o.runaway[0] or o.runaway[1] for o in items)} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="2 m at 3 m/s, 40 Hz only")
@@ -304,6 +323,8 @@ def main() -> None:
     print(f"# Robustness matrix: {len(cases)} two-goal drives in {elapsed:.0f} s\n")
     text, failing = table(outcomes, controllers)
     print(text)
+    print("\n## Per drive (first goals unless marked 2nd)\n")
+    print(per_drive(outcomes, controllers))
     if "f110nav" in controllers:
         print(
             f"\nf110nav rows missing a target (0 false done / runaways, p95 err <= 3 mm, excess <= 1 %, "
