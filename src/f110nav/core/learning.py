@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Generator, Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -351,8 +351,7 @@ class CarLearner:
             position=0.0, speed=v0, measured_at=t0 - self.offset, until=time - self.offset,
             history=self._history, loop=self.loop(),
         )  # fmt: skip
-        var = 2.0 * self.noise.speed_var(speed) + (0.03 * (speed - v0)) ** 2 + var_dv
-        miss = (v_pred - speed) ** 2 / var
+        miss = (v_pred - speed) ** 2 / self._miss_var(speed, speed - v0, var_dv)
         if miss > _SURPRISE * self._noise_share() and self._fit is None:
             self._new = max(self._new, _REFIT_AFTER)
 
@@ -370,9 +369,13 @@ class CarLearner:
                 history=self._history, loop=loop,
             )  # fmt: skip
             speed = v0 + dv
-            var = 2.0 * self.noise.speed_var(speed) + (0.03 * dv) ** 2 + var_dv
-            total += (v_pred - speed) ** 2 / var
+            total += (v_pred - speed) ** 2 / self._miss_var(speed, dv, var_dv)
         return total / len(rows) / self._noise_share()
+
+    def _miss_var(self, speed: float, dv: float, var_dv: float) -> float:
+        """The variance [m^2/s^2] of a horizon's speed miss: the noise of its two speed readings,
+        a model exact to 3 % of the change `dv`, and its ends' time errors (`var_dv`)."""
+        return 2.0 * self.noise.speed_var(speed) + (0.03 * dv) ** 2 + var_dv
 
     def _noise_share(self) -> float:
         """How much of the configured noise the data show: the model in use explains them to
@@ -434,14 +437,13 @@ class CarLearner:
         noise_v = noise_v + (0.03 * change) ** 2
         noise_s = noise_s + (0.03 * change * (data[:, 2] - data[:, 0])) ** 2 + (0.001 * np.abs(data[:, 4])) ** 2
         # A horizon's two ends are timed to the odometry's time error: its speeds and positions
-        # are off by the motion in that time (without it the told model of a car with 10 ms of
-        # stamp jitter missed a horizon at the start of motion by 25x its noise, and a fit to
-        # the jitter was used instead of the true model).
+        # are off by the motion in that time (without it the exact told model of a car with
+        # 10 ms of stamp jitter scored 25x the noise on its first 7 horizons, most of it one
+        # horizon at the start of motion, and a fit to the jitter was used instead).
         noise_v = noise_v + data[:, 6]
         noise_s = noise_s + data[:, 7]
         margin = float(max(abs(self._lower[0]), abs(self._upper[0]))) + 0.1
         pin = self._braking_pin()
-        bound = self._bounds(pin)
         problem = _Problem(data, commands, noise_v, noise_s, self._told, self._prior_sd, self._max_command, margin)
         units, batch = math.inf, BATCH  # one batch of candidates a step
         if cadence < SLICED_BELOW_S:  # fast rates: the batch in slices of `units` (sliced_cost)
@@ -469,7 +471,7 @@ class CarLearner:
                 p[2] += math.log(ratio)
                 grid.append(p)
         grid.append(centre.copy())  # what is in use competes too: a fit never makes it worse
-        candidates = bound(np.array(grid))
+        candidates = self._bound(np.array(grid), pin)
         costs = np.empty(len(candidates))
         for i in range(0, len(candidates), batch):
             costs[i : i + batch] = yield from problem.sliced_cost(candidates[i : i + batch], units)
@@ -503,7 +505,7 @@ class CarLearner:
                         p[0] += size * steps[0]
                         p[k] += sign * size * steps[k]
                         trial.append(p)
-            trials = bound(np.array(trial))
+            trials = self._bound(np.array(trial), pin)
             if math.isfinite(units):  # fast rates: the trials in slices
                 trial_costs = np.empty(len(trials))
                 for j in range(0, len(trials), batch):
@@ -556,17 +558,12 @@ class CarLearner:
         seen = int(np.count_nonzero(falls < -(0.05 + 0.1 * np.abs(window[:, 1]))))
         return None if seen >= _MIN_HORIZONS // 2 else math.log(told.tau_down)
 
-    def _bounds(self, braking_pin: float | None) -> Callable[[Array], Array]:
+    def _bound(self, candidates: Array, braking_pin: float | None) -> Array:
         """Candidates (rows of parameters) into the bounds, braking with `braking_pin` if given."""
-        lower, upper = self._lower, self._upper
-
-        def bound(candidates: Array) -> Array:
-            if braking_pin is not None:  # ln tau_down = ln tau_up + ln ratio
-                candidates = candidates.copy()
-                candidates[:, 2] = braking_pin - candidates[:, 1]
-            return np.clip(candidates, lower, upper)
-
-        return bound
+        if braking_pin is not None:  # ln tau_down = ln tau_up + ln ratio
+            candidates = candidates.copy()
+            candidates[:, 2] = braking_pin - candidates[:, 1]
+        return np.clip(candidates, self._lower, self._upper)
 
     def _informative(self, start: float, end: float, v0: float) -> bool:
         """Does any model predict a change over (start, end] that the odometry can see? (Not at
