@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, SpeedLoop, speed_loop_from_dict
+from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited, Scaled, SpeedLoop, speed_loop_from_dict
 from f110nav.errors import ConfigError
 
 speeds = st.floats(-6.0, 6.0)
@@ -19,6 +20,7 @@ def euler(loop: SpeedLoop, v: float, u: float, dt: float, n: int = 20000) -> tup
     """Integrate dv/dt of the model with tiny steps (independent of the closed forms)."""
     h = dt / n
     dist = 0.0
+    u = max(-loop.max_command, min(loop.max_command, u))
     for _ in range(n):
         if isinstance(loop, RateLimited):
             dv = max(-loop.accel * h, min(loop.accel * h, u - v))
@@ -26,6 +28,8 @@ def euler(loop: SpeedLoop, v: float, u: float, dt: float, n: int = 20000) -> tup
             assert isinstance(loop, FirstOrder)
             up = v == 0.0 or (u - v > 0) == (v > 0)
             tau = loop.tau_up if up else loop.tau_down
+            if abs(v) < loop.rest_speed or u * v < 0.0:  # standing, or moving against the command
+                tau /= loop.rest_gain
             dv = max(-loop.saturation, min(loop.saturation, (u - v) / tau)) * h
         dist += (v + 0.5 * dv) * h
         v += dv
@@ -61,12 +65,44 @@ def test_first_order_matches_integration(
     assert dist == pytest.approx(d_ref, abs=2e-4 * max(1.0, abs(v) + abs(u)) * dt + 1e-7)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    v=st.floats(-1.0, 1.0),
+    u=speeds,
+    dt=durations,
+    tau_up=st.floats(0.03, 0.3),
+    tau_down=st.floats(0.03, 0.3),
+    sat=st.floats(3.0, 10.0),
+    rest_gain=st.floats(0.1, 0.9),
+    rest_speed=st.floats(0.02, 0.3),
+    max_command=st.floats(0.5, 8.0),
+)
+def test_first_order_with_a_slow_start_and_a_clamp_matches_integration(
+    v: float,
+    u: float,
+    dt: float,
+    tau_up: float,
+    tau_down: float,
+    sat: float,
+    rest_gain: float,
+    rest_speed: float,
+    max_command: float,
+) -> None:
+    """The slow regime near rest (and against the command) and the command clamp: speeds that
+    start near rest, so the segments that end at +-rest_speed and at zero are all crossed."""
+    loop = FirstOrder(tau_up, tau_down, sat, max_command=max_command, rest_gain=rest_gain, rest_speed=rest_speed)
+    v_end, dist = loop.propagate(v, u, dt)
+    v_ref, d_ref = euler(loop, v, u, dt)
+    assert v_end == pytest.approx(v_ref, abs=2e-3 * max(1.0, abs(u - v)))
+    assert dist == pytest.approx(d_ref, abs=2e-4 * max(1.0, abs(v) + abs(u)) * dt + 1e-7)
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     v0=st.floats(-4.0, 4.0),
     fraction=st.floats(-1.0, 1.0),
     dt=st.sampled_from([0.025, 0.05]),
-    model=st.sampled_from(["ideal", "rate", "first", "first_sat"]),
+    model=st.sampled_from(["ideal", "rate", "first", "first_sat", "first_rest", "scaled"]),
 )
 def test_command_for_reaches_the_target(v0: float, fraction: float, dt: float, model: str) -> None:
     loops: dict[str, SpeedLoop] = {
@@ -74,6 +110,8 @@ def test_command_for_reaches_the_target(v0: float, fraction: float, dt: float, m
         "rate": RateLimited(9.0),
         "first": FirstOrder(0.15, 0.08, 20.0),
         "first_sat": FirstOrder(0.3, 0.2, 7.0),
+        "first_rest": FirstOrder(0.15, 0.1, 9.0, rest_gain=0.2, rest_speed=0.3),
+        "scaled": Scaled(FirstOrder(0.2, 0.1, 9.0), 1.1),
     }
     loop = loops[model]
     v1 = v0 + fraction * min(0.3, loop.max_change(dt))  # any reachable end speed
@@ -112,7 +150,18 @@ def test_a_target_at_or_past_saturation_gets_the_least_command_that_reaches_it(
     assert abs(loop.propagate(v0, gentler, dt)[0] - v0) < abs(best - v0)  # any less falls short
 
 
-@pytest.mark.parametrize("loop", [Ideal(), RateLimited(9.0), FirstOrder(0.15, 0.1, 6.0), FirstOrder(0.3, 0.3, 3.0)])
+@pytest.mark.parametrize(
+    "loop",
+    [
+        Ideal(),
+        RateLimited(9.0),
+        FirstOrder(0.15, 0.1, 6.0),
+        FirstOrder(0.3, 0.3, 3.0),
+        Scaled(FirstOrder(0.15, 0.1, 6.0), 0.9),
+        Scaled(RateLimited(9.0), 1.2),
+    ],
+    ids=repr,
+)
 @pytest.mark.parametrize("dv", [0.01, 0.1, 0.15])
 def test_braking_excess_is_the_distance_of_a_braking_step(loop: SpeedLoop, dv: float) -> None:
     dt = 0.05
@@ -120,6 +169,21 @@ def test_braking_excess_is_the_distance_of_a_braking_step(loop: SpeedLoop, dv: f
     v_end, dist = loop.propagate(2.0, u, dt)
     assert v_end == pytest.approx(2.0 - dv, abs=1e-9)
     assert loop.braking_excess(dv, dt) == pytest.approx(dist - v_end * dt, abs=1e-9)
+
+
+@pytest.mark.parametrize("dv", [0.01, 0.1, 0.15])
+def test_braking_excess_with_a_slow_stop_is_that_of_the_last_step(dv: float) -> None:
+    """Near rest the slow regime makes a braking step depend on the speed: the excess is that of
+    the step that ends the stop (from dv to zero), where the slow regime is."""
+    loop = FirstOrder(0.15, 0.1, 6.0, rest_gain=0.3, rest_speed=0.05)
+    dt = 0.05
+    u = loop.command_for(dv, 0.0, dt)
+    v_end, dist = loop.propagate(dv, u, dt)
+    assert v_end == pytest.approx(0.0, abs=1e-9)
+    assert loop.braking_excess(dv, dt) == pytest.approx(dist, abs=1e-12)
+    plain = FirstOrder(0.15, 0.1, 6.0)
+    assert loop.braking_excess(dv, dt) != pytest.approx(plain.braking_excess(dv, dt), rel=1e-3)
+    assert loop.braking_excess(0.0, dt) == 0.0 and loop.braking_excess(-dv, dt) == 0.0
 
 
 def test_first_order_never_reaches_zero_without_a_reverse_command() -> None:
@@ -156,3 +220,84 @@ def test_bad_models_name_the_field(data: dict[str, object], field: str) -> None:
 def test_profile_form_round_trips() -> None:
     loop = FirstOrder(0.12, 0.08, 6.0, max_command=8.0)
     assert speed_loop_from_dict(loop.to_dict()) == loop
+
+
+@settings(max_examples=60, deadline=None)
+@given(v=speeds, u=speeds, dt=durations, gain=st.floats(0.5, 2.0), rate=st.booleans())
+def test_scaled_is_its_inner_loop_in_the_odometry_units(v: float, u: float, dt: float, gain: float, rate: bool) -> None:
+    """Odometry reading `gain` times the loop's speed: the same motion, speeds and distances
+    scaled, commands not (they are the loop's)."""
+    inner: SpeedLoop = RateLimited(9.0) if rate else FirstOrder(0.2, 0.1, 8.0)
+    loop = Scaled(inner, gain)
+    v_end, dist = loop.propagate(v * gain, u, dt)
+    v_inner, d_inner = inner.propagate(v, u, dt)
+    assert v_end == pytest.approx(v_inner * gain, rel=1e-12, abs=1e-12)
+    assert dist == pytest.approx(d_inner * gain, rel=1e-12, abs=1e-12)
+    assert loop.max_change(dt) == pytest.approx(inner.max_change(dt) * gain, rel=1e-12)
+    assert loop.command_for(v * gain, v_inner * gain, dt) == pytest.approx(
+        inner.command_for(v, v_inner, dt), rel=1e-9, abs=1e-9
+    )
+
+
+def test_planning_and_clamps_keep_the_loop_they_were_given() -> None:
+    slow = FirstOrder(0.2, 0.1, 8.0, rest_gain=0.3, rest_speed=0.1)
+    assert slow.for_planning() == FirstOrder(0.2, 0.1, 8.0, rest_speed=0.1)  # the plain loop: closed forms
+    plain = FirstOrder(0.2, 0.1, 8.0)
+    assert plain.for_planning() is plain
+    scaled = Scaled(slow, 1.1)
+    assert scaled.for_planning() == Scaled(slow.for_planning(), 1.1)
+    assert Scaled(plain, 1.1).for_planning() == Scaled(plain, 1.1)
+    assert scaled.with_max_command(3.0) == Scaled(replace(slow, max_command=3.0), 1.1)
+    assert scaled.with_max_command(3.0).max_command == 3.0
+    assert RateLimited(9.0).with_max_command(2.0) == RateLimited(9.0, max_command=2.0)
+    assert scaled.kind == "first_order" and scaled.to_dict() == slow.to_dict()
+    assert scaled != Scaled(slow, 1.2) and scaled != slow and hash(scaled) == hash(Scaled(slow, 1.1))
+
+
+def test_profile_form_keeps_a_slow_start_and_drops_what_is_default() -> None:
+    slow = FirstOrder(0.2, 0.1, 8.0, rest_gain=0.3, rest_speed=0.1)
+    assert slow.to_dict() == {
+        "model": "first_order", "tau_up": 0.2, "tau_down": 0.1, "saturation": 8.0, "rest_gain": 0.3, "rest_speed": 0.1,
+    }  # fmt: skip
+    assert speed_loop_from_dict(slow.to_dict()) == slow
+    assert FirstOrder(0.2, 0.1, 8.0).to_dict() == {
+        "model": "first_order",
+        "tau_up": 0.2,
+        "tau_down": 0.1,
+        "saturation": 8.0,
+    }
+    assert RateLimited(9.0, max_command=4.0).to_dict() == {"model": "rate_limited", "accel": 9.0, "max_command": 4.0}
+    assert Ideal().to_dict() == {"model": "ideal"}
+
+
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda: FirstOrder(rest_gain=0.0), "speed_loop.rest_gain"),
+        (lambda: FirstOrder(rest_gain=1.5), "speed_loop.rest_gain"),
+        (lambda: FirstOrder(rest_speed=0.0), "speed_loop.rest_speed"),
+        (lambda: FirstOrder(rest_speed=2.0), "speed_loop.rest_speed"),
+        (lambda: FirstOrder(tau_down=11.0), "speed_loop.tau_down"),
+        (lambda: Ideal(max_command=0.0), "speed_loop.max_command"),
+        (lambda: Scaled(Ideal(), 2.5), "speed_loop.gain"),
+        (lambda: Scaled(Ideal(), 0.4), "speed_loop.gain"),
+    ],
+)
+def test_bad_parameters_name_the_field(make: object, field: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        make()  # type: ignore[operator]
+    assert info.value.field == field
+
+
+def test_a_profile_key_of_another_kind_names_where_it_is() -> None:
+    with pytest.raises(ConfigError) as info:
+        speed_loop_from_dict({"model": "rate_limited", "accel": 0.0}, where="car.speed_loop")
+    assert info.value.field == "car.speed_loop.accel"
+    with pytest.raises(ConfigError) as info:
+        speed_loop_from_dict({"model": "ideal", "accel": 9.0}, where="car.speed_loop")
+    assert info.value.field == "car.speed_loop.accel"
+
+
+def test_zero_time_changes_nothing() -> None:
+    for loop in (Ideal(), RateLimited(9.0), FirstOrder(0.2, 0.1, 8.0), FirstOrder(rest_gain=0.2)):
+        assert loop.propagate(1.5, 3.0, 0.0) == (1.5, 0.0)
