@@ -142,17 +142,32 @@ class Car:
         """The car's clock [s]: it stands still between measurements."""
         return self.sim_base + (time.perf_counter() - self.begin)
 
-    def wait_matched(self, timeout: float = 30.0) -> None:
+    def matched(self) -> tuple[int, int, int]:
+        """Readers of the odometry and of the goals matched so far, and drive publishers seen."""
+        return (
+            self.odom_pub.get_subscription_count(),
+            self.goal_pub.get_subscription_count(),
+            self.node.count_publishers("/ackermann_curvature_drive"),
+        )
+
+    def wait_matched(self, before: tuple[int, int, int], timeout: float = 30.0) -> None:
+        """Until the node under test is matched: one more of each than `before` it started (a
+        live view listening counts too; waiting for "at least one" then sent the first goal
+        before the node heard it, and every stop error of the run read 1000 mm)."""
         deadline = time.perf_counter() + timeout
         while time.perf_counter() < deadline:
-            if (
-                self.odom_pub.get_subscription_count() >= 1
-                and self.goal_pub.get_subscription_count() >= 1
-                and self.node.count_publishers("/ackermann_curvature_drive") >= 1
-            ):
+            if all(now > then for now, then in zip(self.matched(), before, strict=True)):
                 return
             self.executor.spin_once(timeout_sec=0.05)
         raise SystemExit("the node under test did not match within 30 s")
+
+    def wait_unmatched(self, before: tuple[int, int, int], timeout: float = 10.0) -> None:
+        """Until a stopped node's endpoints are gone again (so the next node's `before` is right)."""
+        deadline = time.perf_counter() + timeout
+        while time.perf_counter() < deadline and any(
+            now > then for now, then in zip(self.matched(), before, strict=True)
+        ):
+            self.executor.spin_once(timeout_sec=0.05)
 
     def drive(self, rate: float, count: int) -> Run:
         """Publish `count` odometry messages of the simulated car at `rate` [Hz], goals every 2 s."""
@@ -212,10 +227,11 @@ NODES = {
 
 
 def measure(car: Car, name: str, rates: tuple[tuple[float, int], ...]) -> list[tuple[Any, ...]]:
+    before = car.matched()
     process = start(NODES[name])
     rows = []
     try:
-        car.wait_matched()
+        car.wait_matched(before)
         car.reset()
         car.drive(40.0, 80)  # warm-up: both directions matched, node imported and running
         for rate, count in rates:
@@ -231,6 +247,7 @@ def measure(car: Car, name: str, rates: tuple[tuple[float, int], ...]) -> list[t
     finally:
         process.send_signal(signal.SIGINT)
         process.wait(timeout=10)
+        car.wait_unmatched(before)
     return rows
 
 
