@@ -6,8 +6,13 @@ with `f110nav view` subscribed to the same graph and its page open in headless C
 one more process and the page redraws while the node is measured. While it watches, the
 page measures its own odometry-to-screen latency from the probe's odometry stamps (wall clock).
 
-    python benchmarks/view_latency.py [--rounds N] [--browser-nice N | --browser-idle] [--view-args "..."]
-        [ros_latency.py arguments, e.g. --no-pin]
+    python benchmarks/view_latency.py [--rounds N] [--page browser|client|none]
+        [--browser-nice N | --browser-idle] [--view-args "..."] [ros_latency.py arguments, e.g. --no-pin]
+
+`--page` says what watches the view server, to tell its costs apart: `browser` (the default) the
+page in headless Chromium; `client` a websocket client in its own process that reads every
+batch the page would get and draws nothing; `none` no page at all (the server still subscribes
+to the graph and keeps the history).
 
 The view server runs at its default priority (`f110nav view`: nice 10; other settings with e.g.
 --view-args "--idle" for SCHED_IDLE); Chromium as a user starts it, niced by
@@ -89,12 +94,39 @@ def chromium_pids() -> set[int]:
     return found
 
 
+def read_socket(url: str) -> None:
+    """The `client` page: read every batch the view sends, draw nothing, print how many on exit."""
+    import asyncio
+    import signal
+
+    import aiohttp
+
+    async def read() -> None:
+        batches, size = 0, 0
+        stop = asyncio.Event()
+        asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
+        async with aiohttp.ClientSession() as session, session.ws_connect(url + "ws", origin=url) as ws:
+            waiter = asyncio.ensure_future(stop.wait())
+            while not stop.is_set():
+                receive = asyncio.ensure_future(ws.receive())
+                await asyncio.wait({receive, waiter}, return_when=asyncio.FIRST_COMPLETED)
+                if not receive.done():
+                    receive.cancel()
+                    break
+                msg = receive.result()
+                if msg.type != aiohttp.WSMsgType.TEXT:
+                    break
+                batches, size = batches + 1, size + len(msg.data)
+        print(f"websocket client: {batches} batches, {size / 1e6:.1f} MB read", flush=True)
+
+    asyncio.run(read())
+
+
 class View:
-    """`f110nav view` on the graph, its page open in headless Chromium (as the browser tests)."""
+    """`f110nav view` on the graph, watched by `page`: its page open in headless Chromium (as the
+    browser tests), a websocket client that draws nothing, or nothing."""
 
-    def __init__(self, browser: str = "", view_args: tuple[str, ...] = ()) -> None:
-        from playwright.sync_api import sync_playwright
-
+    def __init__(self, browser: str = "", view_args: tuple[str, ...] = (), page: str = "browser") -> None:
         self.process = subprocess.Popen(
             [sys.executable, "-m", "f110nav.cli", "view", "--port", "0", *view_args],
             env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, text=True,
@@ -102,6 +134,18 @@ class View:
         assert self.process.stdout is not None
         found = re.search(r"(http://127\.0\.0\.1:\d+/)", self.process.stdout.readline())
         assert found, "the view printed no address"
+        self.kind = page
+        self._chromium: set[int] = set()
+        self.client: subprocess.Popen[str] | None = None
+        if page == "client":
+            self.client = subprocess.Popen(
+                [sys.executable, __file__, "--read-socket", found.group(1)], stdout=subprocess.PIPE, text=True
+            )
+            time.sleep(2.0)
+        if page != "browser":
+            return
+        from playwright.sync_api import sync_playwright
+
         self.playwright = sync_playwright().start()
         executable = chromium()
         if browser:  # `nice -n N chromium ...` or `chrt --idle 0 chromium ...` (its children inherit it)
@@ -117,11 +161,21 @@ class View:
         time.sleep(2.0)
 
     def cpu(self) -> tuple[float, float]:
-        """CPU seconds used so far by the view server and by Chromium (all its processes)."""
-        self._chromium |= chromium_pids()
-        return cpu_seconds({self.process.pid}), cpu_seconds(self._chromium)
+        """CPU seconds used so far by the view server and by its page (all Chromium's processes)."""
+        if self.kind == "browser":
+            self._chromium |= chromium_pids()
+        watchers = self._chromium | ({self.client.pid} if self.client else set())
+        return cpu_seconds({self.process.pid}), cpu_seconds(watchers)
 
     def close(self) -> str:
+        if self.kind != "browser":
+            summary = "no page"
+            if self.client is not None:
+                self.client.terminate()
+                summary = self.client.communicate(timeout=20)[0].strip()
+            self.process.terminate()
+            self.process.wait(timeout=20)
+            return summary
         latency = self.page.evaluate("window.f110view.latency")
         frames = self.page.evaluate("window.f110view.frames")
         self.browser.close()
@@ -140,7 +194,11 @@ def main() -> None:
     args = sys.argv[1:]
     browser, shown = "", ""
     view_args: tuple[str, ...] = ()
-    while args[:1] in (["--rounds"], ["--browser-nice"], ["--browser-idle"], ["--view-args"]):
+    page = "browser"
+    if args[:1] == ["--read-socket"]:
+        read_socket(args[1])
+        return
+    while args[:1] in (["--rounds"], ["--browser-nice"], ["--browser-idle"], ["--view-args"], ["--page"]):
         if args[0] == "--browser-idle":
             browser, shown, args = "chrt --idle 0", ", Chromium in SCHED_IDLE", args[1:]
             continue
@@ -148,6 +206,10 @@ def main() -> None:
             rounds = int(args[1])
         elif args[0] == "--view-args":
             view_args = tuple(args[1].split())
+        elif args[0] == "--page":
+            page = args[1]
+            if page not in ("browser", "client", "none"):
+                sys.exit(f"--page: {page!r} is not one of browser, client, none")
         else:
             browser, shown = f"nice -n {int(args[1])}", f", Chromium at nice {int(args[1])}"
         args = args[2:]
@@ -156,8 +218,10 @@ def main() -> None:
         print(run_benchmark(args), flush=True)
         settings = f" (view {' '.join(view_args)})" if view_args else ""
         quiet = wait_for_quiet()
-        print(f"\n## round {round_}: with the view connected{settings}{shown} (load average before: {quiet:.2f})")
-        view = View(browser, view_args)
+        watcher = {"browser": "its page in Chromium", "client": "a websocket client", "none": "no page"}[page]
+        heading = f"with the view connected, {watcher}{settings}{shown}"
+        print(f"\n## round {round_}: {heading} (load average before: {quiet:.2f})")
+        view = View(browser, view_args, page)
         try:
             start, (server_0, browser_0) = time.monotonic(), view.cpu()
             table = run_benchmark(args)
@@ -166,7 +230,7 @@ def main() -> None:
             summary = view.close()
         usage = (
             f"CPU while measured ({elapsed:.0f} s): view server {100 * (server_1 - server_0) / elapsed:.1f} % of one "
-            f"CPU, Chromium {100 * (browser_1 - browser_0) / elapsed:.1f} %"
+            f"CPU, its page {100 * (browser_1 - browser_0) / elapsed:.1f} %"
         )
         print(table + "\n" + summary + "\n" + usage + f"\nload average after: {os.getloadavg()[0]:.2f}\n", flush=True)
 

@@ -38,7 +38,13 @@ def run_ros_view(
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = _make_node(sink, nav_node, wheelbase)
-        executor = SingleThreadedExecutor()
+        executor: Any = SingleThreadedExecutor()
+        try:  # a message costs the view a fraction of the CPU through it (C++ event queue, no wait set per spin)
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            executor = EventsExecutor()
+        except ImportError:  # older rclpy
+            pass
         executor.add_node(node)
         try:
             while not stop.is_set():
