@@ -322,3 +322,56 @@ def test_a_jump_of_raw_odometry_is_not_learned_as_motion() -> None:
     trapezoid = 0.5 * (rows[:, 1] + rows[:, 5]) * (rows[:, 2] - rows[:, 0])
     assert np.max(np.abs(rows[:, 4] - trapezoid)) < 0.1
     assert learner.model().score_told < 10.0
+
+
+def _drive_a_manoeuvre(nav: Navigation, loop: FirstOrder) -> tuple[list[float], list[float]]:
+    """The car gets an open-loop manoeuvre (`override_sent`) while `nav` has a goal of 20 m:
+    what `nav` predicted at each 50 ms tick, and the car's true speed at each tick."""
+    from f110nav import DriveCommand, Latency
+    from f110nav.sim.car import CarSimulator
+
+    sim = CarSimulator(exact_ut().with_changes(speed_loop=loop, latency=Latency(0.05, 0.05)), seed=0, start_time=0.0)
+    manoeuvre = [(0.3, 0.0), (1.8, 1.0), (2.8, 0.3), (4.3, 1.5), (6.0, 0.0), (7.0, -0.8), (8.5, 0.0)]
+    nav.set_goal(20.0, 0.0)  # the controller would drive on: its commands differ from the car's
+    predicted, true = [], []
+    for k in range(170):
+        now = 0.05 * k
+        sim.advance_to(now)
+        true.append(sim.speed)
+        for msg in sim.take_odometry(now):
+            nav.update_odometry(**msg.kwargs())
+        nav.run(now=now)
+        predicted.append(nav.status.predicted_speed)
+        speed = next(v for end, v in manoeuvre if now < end)
+        nav.override_sent(speed)
+        sim.send(DriveCommand(speed, 0.0), now)
+    return predicted, true
+
+
+def test_a_command_overridden_is_what_the_learner_fits_the_car_to() -> None:
+    """`override_sent`: the car got an open-loop manoeuvre (ros nav --maneuver, a replayed log, a
+    joystick), not the controller's commands. The prediction runs through what it got (to the
+    micrometre per second with the car's own model), and the learner fits the car to it: fitted
+    to the commands the car never got, it learned a loop of 3 s (the car's is 0.25 s)."""
+    from f110nav import Latency
+    from f110nav.core.speed_loop import Scaled
+
+    car_loop = FirstOrder(0.25, 0.15, 6.0)
+    limits = MotionLimits(2.0, 4.0, 4.0)
+    exact = Navigation(limits, Latency(0.05, 0.05), 20.0, speed_loop=car_loop, adapt=False, estimator=None)
+    predicted, true = _drive_a_manoeuvre(exact, car_loop)
+    # Each prediction is of the speed when the next command takes effect: one tick (50 ms) on.
+    assert max(abs(p - t) for p, t in zip(predicted[:-1], true[1:], strict=True)) < 1e-6
+
+    told = FirstOrder(0.12, 0.08, 6.0, max_command=8.0)  # twice as fast as the car
+    nav = Navigation(limits, Latency(0.05, 0.05), 20.0, speed_loop=told, adapt=True)
+    _drive_a_manoeuvre(nav, car_loop)
+    for _ in range(200):
+        nav.learn()
+    learner = nav._learner
+    assert learner is not None and learner.active
+    fitted = learner.loop()
+    fitted = fitted.inner if isinstance(fitted, Scaled) else fitted
+    assert isinstance(fitted, FirstOrder)
+    assert fitted.tau_up == pytest.approx(0.25, rel=0.05)
+    assert fitted.tau_down == pytest.approx(0.15, rel=0.05)

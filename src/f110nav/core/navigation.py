@@ -222,6 +222,7 @@ class Navigation:
         # and commands (effect time [s], velocity [m/s], nan), handed over in `learn()`, off
         # the command's path.
         self._unobserved: list[tuple[float, float, float]] = []
+        self._last_effect: float | None = None  # when the last command sent takes effect [s] (told frame)
         self._offset = 0.0  # s: learned dead time beyond the told one, in use
         doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
         self._history = CommandHistory(horizon=1.0 + latency.total + doubt + self.odom_timeout)
@@ -580,8 +581,14 @@ class Navigation:
 
     def override_sent(self, velocity: float) -> None:
         """The car was sent `velocity` [m/s] instead of the last `run` result (a safety layer,
-        a joystick, or a replayed log): predict through what the car really got."""
-        self._history.replace_last(require_number("velocity", velocity, unit="m/s"))
+        a joystick, or a replayed log): predict through what the car really got, and learn the
+        car from it (fitted to the commands it never got, an open-loop manoeuvre taught the
+        learner a loop 12x slower than the car's)."""
+        velocity = require_number("velocity", velocity, unit="m/s")
+        self._history.replace_last(velocity)
+        if self._learner is not None and self._last_effect is not None:
+            # The same instant again: the learner takes the later command as the one sent.
+            self._unobserved.append((self._last_effect, velocity, math.nan))
 
     # -- internals ------------------------------------------------------------------------
     def _hold_time(self) -> float:
@@ -804,8 +811,9 @@ class Navigation:
             # of another kind past the limit. Told models, and confirmed ones, lead fully.
             velocity = math.copysign(self.limits.max_speed, velocity)
         self._history.record(now + self.latency.actuation, velocity)
+        self._last_effect = now + self.latency.actuation
         if self._learner is not None:
-            self._unobserved.append((now + self.latency.actuation, velocity, math.nan))
+            self._unobserved.append((self._last_effect, velocity, math.nan))
         goal = self._distance if self._goal is None else self._goal
         offset = goal - self._distance  # positions are reported from where the goal was set
         believed = self._measurement()[1] if self._odom is not None else 0.0
