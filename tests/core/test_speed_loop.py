@@ -246,12 +246,15 @@ def test_planning_and_clamps_keep_the_loop_they_were_given() -> None:
     assert plain.for_planning() is plain
     scaled = Scaled(slow, 1.1)
     assert scaled.for_planning() == Scaled(slow.for_planning(), 1.1)
-    assert Scaled(plain, 1.1).for_planning() == Scaled(plain, 1.1)
+    unchanged = Scaled(plain, 1.1)
+    assert unchanged.for_planning() is unchanged  # the same object: plans and leads are cached by identity
     assert scaled.with_max_command(3.0) == Scaled(replace(slow, max_command=3.0), 1.1)
     assert scaled.with_max_command(3.0).max_command == 3.0
     assert RateLimited(9.0).with_max_command(2.0) == RateLimited(9.0, max_command=2.0)
     assert scaled.kind == "first_order" and scaled.to_dict() == slow.to_dict()
     assert scaled != Scaled(slow, 1.2) and scaled != slow and hash(scaled) == hash(Scaled(slow, 1.1))
+    assert len({Scaled(plain, g) for g in (0.9, 1.0, 1.1, 1.2)}) == 4
+    assert len({hash(Scaled(plain, g)) for g in (0.9, 1.0, 1.1, 1.2)}) == 4  # a hash, not a constant
 
 
 def test_profile_form_keeps_a_slow_start_and_drops_what_is_default() -> None:
@@ -271,22 +274,29 @@ def test_profile_form_keeps_a_slow_start_and_drops_what_is_default() -> None:
 
 
 @pytest.mark.parametrize(
-    ("make", "field"),
+    ("make", "message"),
     [
-        (lambda: FirstOrder(rest_gain=0.0), "speed_loop.rest_gain"),
-        (lambda: FirstOrder(rest_gain=1.5), "speed_loop.rest_gain"),
-        (lambda: FirstOrder(rest_speed=0.0), "speed_loop.rest_speed"),
-        (lambda: FirstOrder(rest_speed=2.0), "speed_loop.rest_speed"),
-        (lambda: FirstOrder(tau_down=11.0), "speed_loop.tau_down"),
-        (lambda: Ideal(max_command=0.0), "speed_loop.max_command"),
-        (lambda: Scaled(Ideal(), 2.5), "speed_loop.gain"),
-        (lambda: Scaled(Ideal(), 0.4), "speed_loop.gain"),
+        (lambda: RateLimited(-1.0), "speed_loop.accel must be a finite number in (0, inf) m/s^2, got -1.0"),
+        (lambda: FirstOrder(tau_up=0.0), "speed_loop.tau_up must be a finite number in (0, 10] s, got 0.0"),
+        (lambda: FirstOrder(tau_down=11.0), "speed_loop.tau_down must be a finite number in (0, 10] s, got 11.0"),
+        (
+            lambda: FirstOrder(saturation=0.0),
+            "speed_loop.saturation must be a finite number in (0, inf) m/s^2, got 0.0",
+        ),
+        (lambda: FirstOrder(rest_gain=0.0), "speed_loop.rest_gain must be a finite number in [0.01, 1], got 0.0"),
+        (lambda: FirstOrder(rest_gain=1.5), "speed_loop.rest_gain must be a finite number in [0.01, 1], got 1.5"),
+        (lambda: FirstOrder(rest_speed=0.0), "speed_loop.rest_speed must be a finite number in (0, 1] m/s, got 0.0"),
+        (lambda: FirstOrder(rest_speed=2.0), "speed_loop.rest_speed must be a finite number in (0, 1] m/s, got 2.0"),
+        (lambda: Ideal(max_command=0.0), "speed_loop.max_command must be a finite number in (0, inf) m/s, got 0.0"),
+        (lambda: Scaled(Ideal(), 2.5), "speed_loop.gain must be a finite number in [0.5, 2], got 2.5"),
+        (lambda: Scaled(Ideal(), 0.4), "speed_loop.gain must be a finite number in [0.5, 2], got 0.4"),
     ],
 )
-def test_bad_parameters_name_the_field(make: object, field: str) -> None:
+def test_bad_parameters_say_the_field_its_range_and_unit(make: object, message: str) -> None:
     with pytest.raises(ConfigError) as info:
         make()  # type: ignore[operator]
-    assert info.value.field == field
+    assert str(info.value) == message
+    assert info.value.field == message.split(" ", 1)[0]
 
 
 def test_a_profile_key_of_another_kind_names_where_it_is() -> None:
