@@ -299,13 +299,26 @@ def test_bad_parameters_say_the_field_its_range_and_unit(make: object, message: 
     assert info.value.field == message.split(" ", 1)[0]
 
 
-def test_a_profile_key_of_another_kind_names_where_it_is() -> None:
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"model": "warp"}, "car.speed_loop.model must be one of ideal, rate_limited, first_order, got 'warp'"),
+        (
+            {"model": "ideal", "accel": 9.0},
+            "car.speed_loop.accel must be one of the ideal keys: max_command, got 'accel'",
+        ),
+        (
+            {"model": "rate_limited", "accel": 0.0},
+            "car.speed_loop.accel must be a finite number in (0, inf) m/s^2, got 0.0",
+        ),
+    ],
+)
+def test_a_bad_profile_says_where_in_the_file_what_is_allowed_and_what_it_got(
+    data: dict[str, object], message: str
+) -> None:
     with pytest.raises(ConfigError) as info:
-        speed_loop_from_dict({"model": "rate_limited", "accel": 0.0}, where="car.speed_loop")
-    assert info.value.field == "car.speed_loop.accel"
-    with pytest.raises(ConfigError) as info:
-        speed_loop_from_dict({"model": "ideal", "accel": 9.0}, where="car.speed_loop")
-    assert info.value.field == "car.speed_loop.accel"
+        speed_loop_from_dict(data, where="car.speed_loop")
+    assert str(info.value) == message
 
 
 def test_zero_time_changes_nothing() -> None:
