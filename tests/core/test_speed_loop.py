@@ -324,3 +324,51 @@ def test_a_bad_profile_says_where_in_the_file_what_is_allowed_and_what_it_got(
 def test_zero_time_changes_nothing() -> None:
     for loop in (Ideal(), RateLimited(9.0), FirstOrder(0.2, 0.1, 8.0), FirstOrder(rest_gain=0.2)):
         assert loop.propagate(1.5, 3.0, 0.0) == (1.5, 0.0)
+
+
+def _root_search_cases(seed: int, slow: bool) -> list[tuple[FirstOrder, float, float, float]]:
+    """Loops whose command has no closed form (a slow start from rest): (loop, v0, v1, dt),
+    `slow` ones so sluggish that the command lies far outside the first bracket."""
+    import random
+
+    rng = random.Random(seed)
+    cases = []
+    for _ in range(600):
+        if slow:
+            loop = FirstOrder(rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0), 50.0, rest_gain=rng.uniform(0.1, 0.9))
+        else:
+            loop = FirstOrder(
+                rng.uniform(0.05, 0.4), rng.uniform(0.05, 0.4), rng.uniform(3.0, 12.0),
+                rest_gain=rng.uniform(0.1, 0.9), rest_speed=rng.uniform(0.02, 0.3),
+            )  # fmt: skip
+        v0, dt = rng.uniform(-2.0, 2.0), rng.choice([0.01, 0.025, 0.05])
+        cases.append((loop, v0, v0 + rng.uniform(-1.0, 1.0) * min(0.5, loop.max_change(dt)), dt))
+    return cases
+
+
+@pytest.mark.parametrize("slow", [False, True])
+def test_the_root_search_reaches_the_target_in_a_few_propagations(slow: bool) -> None:
+    """Where a command has no closed form it is found by a bracketed Illinois search: to 1e-9
+    m/s of the target, in a handful of propagations (10-11 median; bisection takes ~50), also
+    when the command lies far outside the first bracket (a loop of seconds: u ~ 10x the target)."""
+    calls = 0
+    original = FirstOrder.propagate
+
+    def counting(self: FirstOrder, v: float, u: float, dt: float) -> tuple[float, float]:
+        nonlocal calls
+        calls += 1
+        return original(self, v, u, dt)
+
+    counts = []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(FirstOrder, "propagate", counting)
+        for loop, v0, v1, dt in _root_search_cases(7, slow):
+            calls = 0
+            u = loop.command_for(v0, v1, dt)
+            searched = calls
+            assert original(loop, v0, u, dt)[0] == pytest.approx(v1, abs=1e-9), (loop, v0, v1, dt)
+            if searched:
+                counts.append(searched)
+    assert len(counts) >= 100  # the search itself was exercised, not only the closed forms
+    assert sum(counts) / len(counts) <= 16.0
+    assert max(counts) <= 70
