@@ -4,6 +4,9 @@
 #   scripts/mutation.sh                              # every file issue 11 names (hours on 2 cores)
 #   scripts/mutation.sh src/f110nav/core/prediction.py   # one file
 #   MUTATION_CHILDREN=1 scripts/mutation.sh ...      # leave a core free (default: all cores)
+#   MUTATION_TESTS="tests/core/test_speed_loop.py" scripts/mutation.sh FILE
+#                                                    # only these tests (a lower bound on the kill
+#                                                    # rate, far quicker for functions every test runs)
 #
 # mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
 # its own (.venv-mutation) where f110nav itself is not installed, on a copy of the committed
@@ -21,8 +24,12 @@ if [ ! -x "$VENV/bin/mutmut" ]; then
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet numpy typer rich pytest hypothesis matplotlib 'mutmut>=3,<4' 2>/dev/null
 fi
+TESTS=(${MUTATION_TESTS:-tests/core/ tests/sim/ tests/test_acceptance.py})
+SELECTION=$(printf '"%s", ' "${TESTS[@]}")
+SELECTION=${SELECTION%, }
 WORK=$(mktemp -d /tmp/f110nav-mutation.XXXXXX)
 trap 'rm -rf "$WORK"' EXIT
+echo "tests: ${TESTS[*]}"
 echo "| file | mutants | killed | survived | no test reaches it | timeout | killed of tested |"
 echo "|---|---|---|---|---|---|---|"
 for file in "${FILES[@]}"; do
@@ -32,7 +39,7 @@ for file in "${FILES[@]}"; do
 
 [tool.mutmut]
 source_paths = ["$file"]
-pytest_add_cli_args_test_selection = ["tests/core/", "tests/sim/", "tests/test_acceptance.py"]
+pytest_add_cli_args_test_selection = [$SELECTION]
 also_copy = ["src/", "tests/"]
 TOML
   (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" >/dev/null 2>&1 || true)
