@@ -7,7 +7,10 @@ one more process and the page redraws while the node is measured. While it watch
 page measures its own odometry-to-screen latency from the probe's odometry stamps (wall clock).
 
     python benchmarks/view_latency.py [--rounds N] [--page browser|client|none]
-        [--browser-nice N | --browser-idle] [--view-args "..."] [ros_latency.py arguments, e.g. --no-pin]
+        [--browser-nice N | --browser-idle] [--view-args "..."] [--cpu N] [ros_latency.py arguments, e.g. --no-pin]
+
+`--cpu N` pins the view server and its page to CPU N (ros_latency.py's probe runs on the first
+CPU, the node under test on the second).
 
 `--page` says what watches the view server, to tell its costs apart: `browser` (the default) the
 page in headless Chromium; `client` a websocket client in its own process that reads every
@@ -126,9 +129,12 @@ class View:
     """`f110nav view` on the graph, watched by `page`: its page open in headless Chromium (as the
     browser tests), a websocket client that draws nothing, or nothing."""
 
-    def __init__(self, browser: str = "", view_args: tuple[str, ...] = (), page: str = "browser") -> None:
+    def __init__(
+        self, browser: str = "", view_args: tuple[str, ...] = (), page: str = "browser", cpu: int | None = None
+    ) -> None:
+        pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0", *view_args],
+            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0", *view_args], preexec_fn=pin,
             env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert self.process.stdout is not None
@@ -148,6 +154,8 @@ class View:
 
         self.playwright = sync_playwright().start()
         executable = chromium()
+        if cpu is not None:  # Chromium and its children on the view's CPU too
+            browser = f"taskset -c {cpu} {browser}".strip()
         if browser:  # `nice -n N chromium ...` or `chrt --idle 0 chromium ...` (its children inherit it)
             wrapper = Path(tempfile.mkdtemp()) / "chromium-wrapped"
             wrapper.write_text(f'#!/bin/sh\nexec {browser} "{executable}" "$@"\n')
@@ -198,7 +206,8 @@ def main() -> None:
     if args[:1] == ["--read-socket"]:
         read_socket(args[1])
         return
-    while args[:1] in (["--rounds"], ["--browser-nice"], ["--browser-idle"], ["--view-args"], ["--page"]):
+    cpu: int | None = None
+    while args[:1] in (["--rounds"], ["--browser-nice"], ["--browser-idle"], ["--view-args"], ["--page"], ["--cpu"]):
         if args[0] == "--browser-idle":
             browser, shown, args = "chrt --idle 0", ", Chromium in SCHED_IDLE", args[1:]
             continue
@@ -206,6 +215,8 @@ def main() -> None:
             rounds = int(args[1])
         elif args[0] == "--view-args":
             view_args = tuple(args[1].split())
+        elif args[0] == "--cpu":
+            cpu = int(args[1])
         elif args[0] == "--page":
             page = args[1]
             if page not in ("browser", "client", "none"):
@@ -219,9 +230,10 @@ def main() -> None:
         settings = f" (view {' '.join(view_args)})" if view_args else ""
         quiet = wait_for_quiet()
         watcher = {"browser": "its page in Chromium", "client": "a websocket client", "none": "no page"}[page]
-        heading = f"with the view connected, {watcher}{settings}{shown}"
+        pinned = f", pinned to CPU {cpu}" if cpu is not None else ""
+        heading = f"with the view connected, {watcher}{settings}{shown}{pinned}"
         print(f"\n## round {round_}: {heading} (load average before: {quiet:.2f})")
-        view = View(browser, view_args, page)
+        view = View(browser, view_args, page, cpu)
         try:
             start, (server_0, browser_0) = time.monotonic(), view.cpu()
             table = run_benchmark(args)

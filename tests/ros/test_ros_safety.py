@@ -183,7 +183,8 @@ def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Obse
         late = [(round(t - lowered, 3), v) for t, v, _ in observer.drive if t > lowered + 0.4 / 3.0 + 2.0 / RATE]
         assert all(abs(v) <= 0.6 + 1e-6 for _, v in late), late[:8]  # float32 on the wire
     finally:
-        stop(nav)
+        print("the nav node's last status:", observer.status)  # shown with a failure
+        print("the nav node printed:\n" + stop(nav))
         stop(sim)
 
 
@@ -285,6 +286,8 @@ def test_a_second_odometry_publisher_is_ignored_by_name(observer: Observer) -> N
         assert observer.status.rejected_odometry == 0
     finally:
         out = stop(nav)
+        print("the nav node's last status:", observer.status)  # shown with a failure
+        print("the nav node printed:\n" + out)
         if other is not None:
             stop(other)
         stop(sim)
