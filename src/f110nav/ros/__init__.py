@@ -80,6 +80,21 @@ def odometry_qos() -> Any:
     )
 
 
+def new_executor(*, events: bool) -> Any:
+    """rclpy's EventsExecutor (`events`, where this rclpy has it: a C++ event queue, no wait set
+    rebuilt per message) or its SingleThreadedExecutor."""
+    if events:
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:  # older rclpy
+            pass
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
 def spin_until_signalled(node: Any, *, period: float = 0.05, events: bool = False) -> None:
     """Spin `node` until SIGINT/SIGTERM, then return (so the caller can still publish).
 
@@ -89,16 +104,9 @@ def spin_until_signalled(node: Any, *, period: float = 0.05, events: bool = Fals
     """
     import signal
 
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
-    executor: Any = SingleThreadedExecutor()
-    if events:
-        try:
-            from rclpy.experimental.events_executor import EventsExecutor
-
-            executor = EventsExecutor()
-        except ImportError:  # older rclpy
-            pass
+    executor = new_executor(events=events)
     executor.add_node(node)
     stop = {"requested": False}
 

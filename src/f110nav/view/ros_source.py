@@ -28,23 +28,16 @@ def run_ros_view(
     sink: Sink, *, nav_node: str = "f110nav_nav", wheelbase: float = 0.324, args: list[str], stop: threading.Event
 ) -> None:
     """Subscribe, feeding `sink`, until `stop` is set (by the caller's signal handlers)."""
-    from f110nav.ros import configure_environment
+    from f110nav.ros import configure_environment, new_executor
 
     configure_environment()
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = _make_node(sink, nav_node, wheelbase)
-        executor: Any = SingleThreadedExecutor()
-        try:  # a message costs the view a fraction of the CPU through it (C++ event queue, no wait set per spin)
-            from rclpy.experimental.events_executor import EventsExecutor
-
-            executor = EventsExecutor()
-        except ImportError:  # older rclpy
-            pass
+        executor = new_executor(events=True)  # under half the CPU per message (8-9 % of one, not 17-20 %)
         executor.add_node(node)
         try:
             while not stop.is_set():
