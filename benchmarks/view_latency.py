@@ -106,20 +106,15 @@ def read_socket(url: str) -> None:
 
     async def read() -> None:
         batches, size = 0, 0
-        stop = asyncio.Event()
-        asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
+        reader = asyncio.current_task()
+        assert reader is not None
+        asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, reader.cancel)
         async with aiohttp.ClientSession() as session, session.ws_connect(url + "ws", origin=url) as ws:
-            waiter = asyncio.ensure_future(stop.wait())
-            while not stop.is_set():
-                receive = asyncio.ensure_future(ws.receive())
-                await asyncio.wait({receive, waiter}, return_when=asyncio.FIRST_COMPLETED)
-                if not receive.done():
-                    receive.cancel()
-                    break
-                msg = receive.result()
-                if msg.type != aiohttp.WSMsgType.TEXT:
-                    break
-                batches, size = batches + 1, size + len(msg.data)
+            try:
+                async for msg in ws:  # until the server closes, or SIGTERM
+                    batches, size = batches + 1, size + len(msg.data)
+            except asyncio.CancelledError:
+                pass
         print(f"websocket client: {batches} batches, {size / 1e6:.1f} MB read", flush=True)
 
     asyncio.run(read())
