@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from f110nav import DriveCommand, Navigation
+from f110nav.core.speed_loop import SpeedLoop
 from f110nav.sim import CarModel, CarSimulator, OdometryMsg, load_car
 
 Filter = Callable[[OdometryMsg], list[OdometryMsg]]
@@ -55,3 +56,35 @@ def hold_speed(sim: CarSimulator, nav: Navigation, speed: float, *, until: float
 def exact_ut() -> CarModel:
     """The ut-automata car with the exact integration: micrometre checks of a known car."""
     return load_car("ut-automata-exact")
+
+
+class HeldLearner:
+    """A learner that holds `loop` as what it learned, confirmed or not, and learns nothing
+    more: a first-order loop with a slow start from rest is what timing jitter over DDS once
+    made the learner see in a rate-limited car. Put it in as `nav._learner`."""
+
+    active, offset = True, 0.0
+
+    def __init__(self, loop: SpeedLoop, confirmed: bool) -> None:
+        self.confirmed = confirmed
+        self._loop = loop
+
+    def loop(self) -> SpeedLoop:
+        return self._loop
+
+    def lead_loop(self, *, known: bool) -> SpeedLoop:
+        return self._loop
+
+    def misses(self, loop: object) -> float:
+        return 0.0
+
+    def model(self) -> None:
+        return None
+
+    def step(self, *, full: bool, interval: float | None = None) -> bool:
+        return False
+
+    def command(self, *args: object) -> None: ...
+    def observe(self, *args: object, **kwargs: object) -> None: ...
+    def shift(self, offset: float) -> None: ...
+    def forget_recent(self) -> None: ...

@@ -11,7 +11,7 @@ import pytest
 
 from f110nav import ConfigError, DriveCommand, FirstOrder, Latency, MotionLimits, Navigation, Phase
 from f110nav.sim import CarModel, CarSimulator, OdometryMsg, run_drive
-from tests.helpers import exact_ut, hold_speed, loop
+from tests.helpers import HeldLearner, exact_ut, hold_speed, loop
 
 LIMITS = MotionLimits(max_speed=1.0, max_accel=4.0, max_decel=4.0)
 ODOM: dict[str, Any] = {"loc": (0.0, 0.0), "angle": 0.0, "vel": (0.0, 0.0), "ang_vel": 0.0}
@@ -235,42 +235,11 @@ def test_first_order_loop_model_is_used_for_the_command() -> None:
     assert not result.violations
 
 
-class _SlowStartLearner:
-    """A learner that holds a first-order loop with a slow start from rest (what timing jitter
-    over DDS once made the learner see in a rate-limited car), confirmed or not."""
-
-    active, offset = True, 0.0
-
-    def __init__(self, confirmed: bool) -> None:
-        self.confirmed = confirmed
-        self._loop = FirstOrder(0.2, 0.2, 30.0, rest_gain=0.2)
-
-    def loop(self) -> FirstOrder:
-        return self._loop
-
-    def lead_loop(self, *, known: bool) -> FirstOrder:
-        return self._loop
-
-    def misses(self, loop: object) -> float:
-        return 0.0
-
-    def model(self) -> None:
-        return None
-
-    def step(self, *, full: bool, interval: float | None = None) -> bool:
-        return False
-
-    def command(self, *args: object) -> None: ...
-    def observe(self, *args: object, **kwargs: object) -> None: ...
-    def shift(self, offset: float) -> None: ...
-    def forget_recent(self) -> None: ...
-
-
 @pytest.mark.parametrize("confirmed", [False, True])
 def test_a_learned_model_not_yet_confirmed_never_commands_past_the_speed_limit(confirmed: bool) -> None:
     car = exact_ut()
     nav = Navigation(limits=LIMITS, latency=car.latency, control_rate=20.0, adapt=True)
-    nav._learner = _SlowStartLearner(confirmed)  # type: ignore[assignment]
+    nav._learner = HeldLearner(FirstOrder(0.2, 0.2, 30.0, rest_gain=0.2), confirmed)  # type: ignore[assignment]
     result = run_drive(nav, car, distance=2.0, limits=LIMITS, control_rate=20.0)
     peak = float(np.max(np.abs(result.control.velocity)))
     if confirmed:  # a confirmed model leads as far as it needs: here 5x from rest

@@ -11,7 +11,7 @@ import pytest
 
 from f110nav import ConfigError, DriveCommand, Latency, MotionLimits, Navigation, RateLimited
 from f110nav.sim import run_drive
-from tests.helpers import exact_ut
+from tests.helpers import HeldLearner, exact_ut
 
 LIMITS = MotionLimits(max_speed=2.0, max_accel=4.0, max_decel=4.0)
 RATE = 40.0
@@ -34,9 +34,13 @@ class _ChangedAt:
         return getattr(self.nav, name)
 
 
-def _drive(changes: dict[str, Any] | None, at: float = 0.8) -> Any:
+def _drive(changes: dict[str, Any] | None, at: float = 0.8, *, learned: bool | None = None) -> Any:
+    """`learned`: None, the told model; else a learned one (the car's own), confirmed or not."""
     car = exact_ut()
-    nav = Navigation(LIMITS, Latency(), RATE, speed_loop=car.controller_speed_loop(), model_known=True)
+    told = learned is None
+    nav = Navigation(LIMITS, Latency(), RATE, speed_loop=car.controller_speed_loop(), model_known=told, adapt=not told)
+    if learned is not None:
+        nav._learner = HeldLearner(car.controller_speed_loop(), confirmed=learned)  # type: ignore[assignment]
     controller: Any = nav if changes is None else _ChangedAt(nav, at, changes)
     return run_drive(controller, car, distance=3.0, limits=LIMITS, control_rate=RATE)
 
@@ -78,9 +82,12 @@ def test_the_values_in_force_change_nothing() -> None:
     assert same.control.velocity == base.control.velocity
 
 
-def test_a_lowered_speed_limit_is_reached_at_the_deceleration_limit() -> None:
+@pytest.mark.parametrize("learned", [None, False, True], ids=["told", "learned", "learned-confirmed"])
+def test_a_lowered_speed_limit_is_reached_at_the_deceleration_limit(learned: bool | None) -> None:
+    """Also with a learned model not yet confirmed, whose commands are held to the speed limit:
+    held to the new one at once, the car braked from 2 m/s to 0.5 m/s in one step."""
     slow = replace(LIMITS, max_speed=0.5)
-    result = _drive({"limits": slow}, at=0.8)  # at 2 m/s by then
+    result = _drive({"limits": slow}, at=0.8, learned=learned)  # at 2 m/s by then
     steps = _steps(result)
     assert result.completed and abs(result.final_error_m) <= 1e-3
     assert np.min(steps) >= -LIMITS.max_decel / RATE * 1.0001  # never a step down

@@ -173,11 +173,20 @@ def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Obse
         observer.spin_until(lambda: False, timeout=0.3)
         assert abs(-2.0 - _travel_since(observer, start_x)) <= 2e-3  # odometry_scale waited for the stop
         speeds = [v for _, v, _ in observer.drive]
-        # Command to command no faster than the higher of the two limits (4 m/s^2), over the
-        # time between them (the node's clock, in the header): a late timer call may step more.
-        rates = [abs(b[1] - a[1]) / (b[0] - a[0]) for a, b in itertools.pairwise(observer.drive) if b[0] > a[0]]
         assert max(abs(v) for v in speeds) <= 1.0 + 1e-6  # the first limit, then the lower one
-        assert max(rates) <= 4.0 * 1.05
+        # The first command from rest is the speed at the end of its hold at 4 m/s^2 (the hold:
+        # the median of the last gaps between timer calls, a period give or take the timer's
+        # lateness); the zero before it was sent at rest, so the time since it is no acceleration's.
+        moving = next(k for k, v in enumerate(speeds) if v != 0.0)
+        assert abs(speeds[moving]) <= 4.0 / RATE * 1.05, observer.drive[max(moving - 3, 0) : moving + 2]
+        # From there command to command no faster than the higher of the two limits (4 m/s^2),
+        # over the time between them (the node's clock, in the header): the law plans each
+        # target from the last over the time that passed, so an early call steps less.
+        drive = observer.drive[moving:]
+        rates = [abs(b[1] - a[1]) / (b[0] - a[0]) if b[0] > a[0] else 0.0 for a, b in itertools.pairwise(drive)]
+        worst = max(range(len(rates)), key=rates.__getitem__)
+        around = [(round(t - lowered, 4), round(v, 4)) for t, v, _ in drive[max(worst - 3, 0) : worst + 4]]
+        assert rates[worst] <= 4.0 * 1.05, (rates[worst], around)  # times after the first change [s]
         assert abs(speeds[-1]) == 0.0
         # Down to the new limit at the new deceleration (3 m/s^2), give or take two periods.
         late = [(round(t - lowered, 3), v) for t, v, _ in observer.drive if t > lowered + 0.4 / 3.0 + 2.0 / RATE]

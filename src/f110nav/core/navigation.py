@@ -805,11 +805,14 @@ class Navigation:
     def _send(
         self, now: float, velocity: float, phase: Phase, reason: str, position: float, speed: float, target: float
     ) -> DriveCommand:
-        if self._unsure_model() and abs(velocity) > self.limits.max_speed:
+        ceiling = max(self.limits.max_speed, abs(target))
+        if self._unsure_model() and abs(velocity) > ceiling:
             # A learned model not yet confirmed may be of the wrong kind: a command it leads
             # past the speed limit with (a slow start from rest it thinks it sees) drives a car
-            # of another kind past the limit. Told models, and confirmed ones, lead fully.
-            velocity = math.copysign(self.limits.max_speed, velocity)
+            # of another kind past the limit. Told models, and confirmed ones, lead fully. Above
+            # a limit lowered mid-drive the law's target ramps down to it at max_decel: the
+            # ceiling is that target, not the new limit (a step to it braked at 15-18 m/s^2).
+            velocity = math.copysign(ceiling, velocity)
         self._history.record(now + self.latency.actuation, velocity)
         self._last_effect = now + self.latency.actuation
         if self._learner is not None:
