@@ -1052,6 +1052,13 @@ def view(
             "preempts it at once; the page may lag on a busy machine)."
         ),
     ] = False,
+    cpu: Annotated[
+        int | None,
+        typer.Option(
+            help="Pin the view and its DDS threads to this CPU: with `ros nav --cpu` on another, the view keeps "
+            "off the node's CPU."
+        ),
+    ] = None,
 ) -> None:
     """Watch drives in the browser: live from a ROS 2 graph (`ros nav`, `ros sim`, a car) or a log replayed.
 
@@ -1062,6 +1069,7 @@ def view(
         fail(f"--port must be a whole number in [0, 65535], got {port}")
     if not 0 <= nice <= 19:
         fail(f"--nice must be a whole number in [0, 19], got {nice}")
+    _check_cpu(cpu)
     if log is not None and not log.exists():
         fail(f"LOG {str(log)!r}: no such file or folder")
     try:
@@ -1082,7 +1090,7 @@ def view(
             from f110nav.view.sources import LogError
 
             try:
-                serve_log(log, host=host, port=port, say=say, nice=nice, idle=idle, warn=_warn)
+                serve_log(log, host=host, port=port, say=say, nice=nice, idle=idle, cpu=cpu, warn=_warn)
             except LogError as error:
                 fail(f"cannot show {log}: {error}")
         else:
@@ -1091,7 +1099,7 @@ def view(
             except ImportError:
                 fail("f110nav view without a LOG listens to ROS 2 and needs rclpy: pip install 'f110nav[ros]'")
             serve_ros(host=host, port=port, nav_node=nav_node, wheelbase=wheelbase, args=["f110nav", *ctx.args],
-                      say=say, nice=nice, idle=idle, warn=_warn)  # fmt: skip
+                      say=say, nice=nice, idle=idle, cpu=cpu, warn=_warn)  # fmt: skip
     except OSError as error:
         fail(f"cannot serve the view on {host}:{port}: {error.strerror or error}")
 
@@ -1202,12 +1210,7 @@ def ros_nav(
             validate_goal(goal, curvature, nav.limits)
     except ConfigError as error:
         _config_error(error)
-    if cpu is not None:
-        if not hasattr(os, "sched_getaffinity"):
-            fail("--cpu needs Linux (CPU affinity); leave it out here")
-        allowed = sorted(os.sched_getaffinity(0))
-        if cpu not in allowed:
-            fail(f"--cpu must be one of the CPUs this process may use ({', '.join(map(str, allowed))}), got {cpu}")
+    _check_cpu(cpu)
     plan = None
     if maneuver is not None:
         plan = _maneuver(maneuver)
@@ -1230,6 +1233,15 @@ def ros_nav(
             )
     except ConfigError as error:  # a --ros-args -p value the node refuses
         fail(f"parameter {error}")
+
+
+def _check_cpu(cpu: int | None) -> None:
+    """`--cpu`: one this process may use, or a one-line error naming those it may."""
+    from f110nav.cpu import cpu_problem
+
+    problem = None if cpu is None else cpu_problem("--cpu", cpu)
+    if problem is not None:
+        fail(problem)
 
 
 def _maneuver(path: Path) -> tuple[Any, Any]:

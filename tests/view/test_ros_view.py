@@ -3,7 +3,9 @@ as three processes, goals sent by an observer node here, the page in headless Ch
 
 from __future__ import annotations
 
+import os
 import signal
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -93,9 +95,18 @@ def test_view_follows_ros_sim_and_nav_live_with_a_history_of_goals(
     assert p95(latency) <= 100.0, sorted(latency)[-20:]
 
 
-def test_view_stops_on_sigterm_too(observer: Observer) -> None:
-    view = f110nav("view", "--port", "0", env=ENV)
+def test_view_pinned_to_a_cpu_keeps_its_dds_threads_there_and_stops_on_sigterm(observer: Observer) -> None:
+    """`view --cpu N`: the server's and DDS's threads all on CPU N (off a pinned node's)."""
+    cpu = min(os.sched_getaffinity(0))
+    view = f110nav("view", "--port", "0", "--cpu", str(cpu), env=ENV)
     assert view.stdout is not None
     read_url(view.stdout)
+    tasks = Path(f"/proc/{view.pid}/task")
+    deadline = time.monotonic() + 20
+    while len(list(tasks.iterdir())) <= 3 and time.monotonic() < deadline:  # DDS's threads start
+        time.sleep(0.05)
+    threads = list(tasks.iterdir())
+    assert len(threads) > 3, threads
+    assert {int(t.name): os.sched_getaffinity(int(t.name)) for t in threads} == {int(t.name): {cpu} for t in threads}
     view.send_signal(signal.SIGTERM)
     assert view.wait(timeout=20) == 0

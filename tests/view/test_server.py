@@ -133,9 +133,10 @@ def test_without_the_extra_it_says_what_to_install(args: list[str]) -> None:
 
 
 def test_the_view_yields_the_cpu(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    """`view` lowers its own priority (10 by default, --nice N) and, with --idle, runs in
-    SCHED_IDLE, before its server starts a thread, so a car's nodes on the same machine come
-    first; a value outside 0-19 is refused by name, before anything is served."""
+    """`view` lowers its own priority (10 by default, --nice N), with --idle runs in SCHED_IDLE
+    and with --cpu N on that CPU alone, before its server starts a thread, so a car's nodes on
+    the same machine come first; a value out of range is refused by name, before anything is
+    served."""
     import f110nav.view.app as view_app
 
     log = tmp_path / "run.csv"
@@ -143,20 +144,23 @@ def test_the_view_yields_the_cpu(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     code = (
         "import os, sys\nimport f110nav.view.app as a\nbase = os.nice(0)\n"
         "def served(*args, **kwargs):\n"
-        "    print('niceness', os.nice(0) - base, 'idle', os.sched_getscheduler(0) == os.SCHED_IDLE)\n"
+        "    print('niceness', os.nice(0) - base, 'idle', os.sched_getscheduler(0) == os.SCHED_IDLE,\n"
+        "          'cpus', sorted(os.sched_getaffinity(0)))\n"
         "    raise SystemExit(0)\n"
         "a.start_server = served\n"
         "sys.argv = ['f110nav', 'view', *sys.argv[1:]]\nfrom f110nav.cli import main\nmain()"
     )
     base = os.nice(0)
-    cases: tuple[tuple[list[str], int, bool], ...] = (
-        ([], 10, False),
-        (["--nice", "3", "--idle"], 3, True),
-        (["--nice", "0", "--no-idle"], 0, False),
+    allowed = sorted(os.sched_getaffinity(0))
+    last = allowed[-1]
+    cases: tuple[tuple[list[str], int, bool, list[int]], ...] = (
+        ([], 10, False, allowed),
+        (["--nice", "3", "--idle"], 3, True, allowed),
+        (["--nice", "0", "--no-idle", "--cpu", str(last)], 0, False, [last]),
     )
-    for args, expected, idle in cases:
+    for args, expected, idle, cpus in cases:
         out = subprocess.run([sys.executable, "-c", code, str(log), *args], capture_output=True, text=True, timeout=60)
-        shown = f"niceness {min(expected, 19 - base)} idle {idle}"
+        shown = f"niceness {min(expected, 19 - base)} idle {idle} cpus {cpus}"
         assert out.returncode == 0 and shown in out.stdout, out.stdout + out.stderr
     assert os.sched_getscheduler(0) != os.SCHED_IDLE  # the test's own process is untouched
     served: list[str] = []
@@ -164,3 +168,8 @@ def test_the_view_yields_the_cpu(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     result = CliRunner().invoke(app, ["view", str(log), "--nice", "20"])
     assert result.exit_code == 2 and "--nice must be a whole number in [0, 19], got 20" in result.output
     assert served == [] and os.nice(0) == base
+    result = CliRunner().invoke(app, ["view", str(log), "--cpu", "9999"])
+    assert result.exit_code == 2 and result.output.strip().splitlines() == [
+        f"error: --cpu must be one of the CPUs this process may use ({', '.join(map(str, allowed))}), got 9999"
+    ]
+    assert served == [] and sorted(os.sched_getaffinity(0)) == allowed

@@ -10,7 +10,6 @@ from __future__ import annotations
 import difflib
 import functools
 import math
-import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -22,6 +21,7 @@ from f110nav.core.learning import LearnedModel
 from f110nav.core.limits import MAX_LATENCY_S, Latency, MotionLimits
 from f110nav.core.navigation import DriveCommand, Navigation, learned_fields, validate_goal
 from f110nav.core.speed_loop import SpeedLoop, speed_loop_from_dict
+from f110nav.cpu import pin_process
 from f110nav.errors import ConfigError, require_range
 from f110nav.ros import configure_environment, odometry_qos, spin_until_signalled
 from f110nav.ros.cdr import CdrError, decode_odometry, encode_ackermann_drive, encode_amrl_drive
@@ -204,7 +204,7 @@ def run_nav_node(
     """
     configure_environment()
     if cpu is not None:
-        _pin_process(cpu)
+        pin_process(cpu)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -541,13 +541,6 @@ def _report_learned(model: LearnedModel | None, car: CarModel | None, path: str 
         profile = learned_car(car if car is not None else CarModel(), model)
         Path(path).write_text(car_to_toml(profile, description=model.describe()), encoding="utf-8")
         print(f"learned car profile written to {path}", flush=True)
-
-
-def _pin_process(cpu: int) -> None:
-    """Every thread of this process (numpy's included) and all it starts later onto `cpu`."""
-    tasks = Path("/proc/self/task")
-    for task in tasks.iterdir() if tasks.is_dir() else [Path("0")]:
-        os.sched_setaffinity(int(task.name), {cpu})
 
 
 def _odometry_of_message(msg: Any) -> tuple[Stamp, OdometryMsg]:

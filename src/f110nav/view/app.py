@@ -50,11 +50,16 @@ def exposure_warning(host: str) -> str | None:
     )
 
 
-def yield_cpu(nice: int, idle: bool, warn: Callable[[str], None]) -> None:
+def yield_cpu(nice: int, idle: bool, warn: Callable[[str], None], cpu: int | None = None) -> None:
     """Lower this process's CPU priority by `nice` (0 keeps it) and, with `idle`, put it in
     Linux's SCHED_IDLE class (it then runs only on CPU time no normal process wants: a node
-    woken by a message preempts it at once, where a niced view still delays it), before the
-    server's and DDS's threads start (threads inherit both); `warn` if `idle` cannot be had."""
+    woken by a message preempts it at once, where a niced view still delays it), and pin it to
+    `cpu` (None: any), before the server's and DDS's threads start (threads inherit all three);
+    `warn` if `idle` cannot be had."""
+    if cpu is not None:
+        from f110nav.cpu import pin_process
+
+        pin_process(cpu)
     if nice:
         os.nice(nice)
     if not idle:
@@ -157,13 +162,14 @@ def serve_log(
     say: Callable[[str], None],
     nice: int = 0,
     idle: bool = False,
+    cpu: int | None = None,
     warn: Callable[[str], None] = print,
 ) -> None:
     """`view run.mcap`: the whole recording, with a time slider, until Ctrl-C."""
     from f110nav.view.sources import read_log
 
     items, describe = read_log(path)
-    yield_cpu(nice, idle, warn)
+    yield_cpu(nice, idle, warn, cpu)
     with StopSignals() as signals:
         server = start_server({"mode": "replay", **describe}, host=host, port=port)
         server.hub.publish(items)
@@ -184,12 +190,13 @@ def serve_ros(
     say: Callable[[str], None],
     nice: int = 0,
     idle: bool = False,
+    cpu: int | None = None,
     warn: Callable[[str], None] = print,
 ) -> None:
     """`view`: a live ROS 2 graph, until Ctrl-C."""
     from f110nav.view.ros_source import run_ros_view
 
-    yield_cpu(nice, idle, warn)
+    yield_cpu(nice, idle, warn, cpu)
 
     with StopSignals() as signals:
         server = start_server({"mode": "live", "source": f"ROS 2 ({nav_node})"}, host=host, port=port)
