@@ -9,8 +9,9 @@ page measures its own odometry-to-screen latency from the probe's odometry stamp
     python benchmarks/view_latency.py [--rounds N] [--page browser|client|none]
         [--browser-nice N | --browser-idle] [--view-args "..."] [--cpu N] [ros_latency.py arguments, e.g. --no-pin]
 
-`--cpu N` pins the view server and its page to CPU N (ros_latency.py's probe runs on the first
-CPU, the node under test on the second).
+`--cpu N` runs the view server as `f110nav view --cpu N` and its page (Chromium and its
+children, or the client) on CPU N too (ros_latency.py's probe runs on the first CPU, the node
+under test on the second).
 
 `--page` says what watches the view server, to tell its costs apart: `browser` (the default) the
 page in headless Chromium; `client` a websocket client in its own process that reads every
@@ -127,9 +128,9 @@ class View:
     def __init__(
         self, browser: str = "", view_args: tuple[str, ...] = (), page: str = "browser", cpu: int | None = None
     ) -> None:
-        pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
+        pinned = ("--cpu", str(cpu)) if cpu is not None else ()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0", *view_args], preexec_fn=pin,
+            [sys.executable, "-m", "f110nav.cli", "view", "--port", "0", *pinned, *view_args],
             env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert self.process.stdout is not None
@@ -139,9 +140,11 @@ class View:
         self._chromium: set[int] = set()
         self.client: subprocess.Popen[str] | None = None
         if page == "client":
+            pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
             self.client = subprocess.Popen(
-                [sys.executable, __file__, "--read-socket", found.group(1)], stdout=subprocess.PIPE, text=True
-            )
+                [sys.executable, __file__, "--read-socket", found.group(1)], stdout=subprocess.PIPE, text=True,
+                preexec_fn=pin,
+            )  # fmt: skip
             time.sleep(2.0)
         if page != "browser":
             return
