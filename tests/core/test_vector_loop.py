@@ -54,11 +54,17 @@ def test_a_subset_keeps_each_cars_model() -> None:
     st.floats(1.0, 6.0),
     st.floats(1.0, 6.0),
     st.sampled_from([0.005, 0.025, 0.05]),
-    st.lists(st.tuples(st.floats(-5.0, 5.0), st.floats(-6.0, 6.0)), min_size=1, max_size=30),
+    st.lists(
+        st.tuples(st.floats(-5.0, 5.0), st.floats(-6.0, 6.0), st.one_of(st.none(), st.floats(-0.3, 0.3))),
+        min_size=1,
+        max_size=30,
+    ),
 )
 def test_batch_law_picks_the_scalar_laws_speed(
-    vmax: float, accel: float, decel: float, period: float, cases: list[tuple[float, float]]
+    vmax: float, accel: float, decel: float, period: float, cases: list[tuple[float, float, float | None]]
 ) -> None:
+    """Also with the previous period's target (None: none) up to 0.3 m/s from the speed: at
+    5 ms periods a car trailing it within the lag allowance follows its ramp in both forms."""
     limits = MotionLimits(vmax, accel, decel)
     loops = [LOOPS[i % len(LOOPS)] for i in range(len(cases))]
     n = len(cases)
@@ -71,7 +77,12 @@ def test_batch_law_picks_the_scalar_laws_speed(
     )
     remaining = np.array([c[0] for c in cases])
     speed = np.array([c[1] for c in cases])
-    got = plan.target_speed(remaining, speed, np.full(n, 1e-4))
+    # (within the speed limit: a limit lowered under a drive is the scalar form's alone)
+    previous = [None if c[2] is None else float(np.clip(c[1] + c[2], -vmax, vmax)) for c in cases]
+    before = np.array([np.nan if p is None else p for p in previous])
+    got = plan.target_speed(remaining, speed, np.full(n, 1e-4), before)
     for i, loop in enumerate(loops):
-        want = StepPlan.build(limits, loop, period).target_speed(float(remaining[i]), float(speed[i]), snap=1e-4)
-        assert abs(got[i] - want) <= 1e-9, (loop, remaining[i], speed[i])
+        want = StepPlan.build(limits, loop, period).target_speed(
+            float(remaining[i]), float(speed[i]), snap=1e-4, previous=previous[i]
+        )
+        assert abs(got[i] - want) <= 1e-9, (loop, remaining[i], speed[i], previous[i])

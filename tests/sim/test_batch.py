@@ -42,15 +42,16 @@ def assert_same(specs: list[DriveSpec], rate: float) -> None:
             assert abs(batch[name][i] - alone[name]) <= TOLERANCE[name], (name, spec, batch[name][i], alone[name])
 
 
-def test_the_core_grid_gives_the_single_car_results() -> None:
+@pytest.mark.parametrize("rate", [20.0, 100.0])  # 100 Hz: calls closer than the law's lag allowance
+def test_the_core_grid_gives_the_single_car_results(rate: float) -> None:
     specs = []
     for d, lim, lat, loop in itertools.product(
         [0.05, -0.3, 2.0, -5.0], [(1, 4, 4), (6, 6, 2)], [(0.0, 0.0), (0.085, 0.085), (0.02, 0.2)], LOOPS
     ):
         car = exact_ut().with_changes(speed_loop=loop, latency=Latency(*lat))
         specs.append(DriveSpec(d, MotionLimits(*lim), car))
-    assert_same(specs, 20.0)
-    assert np.max(np.abs(run_batch(specs, 20.0)["final_error_m"])) < 1e-6
+    assert_same(specs, rate)
+    assert np.max(np.abs(run_batch(specs, rate)["final_error_m"])) < 1e-6
 
 
 @settings(max_examples=12, deadline=None)

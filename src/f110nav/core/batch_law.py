@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from f110nav.core.control_law import LAG_ALLOWANCE_S
 from f110nav.core.vector_loop import Array, VectorLoop
 
 _ROOT_STEPS = 64
@@ -49,11 +50,17 @@ class BatchPlan:
         u = self.loop.command_for(v0, v1, self.period)
         return self.loop.propagate(v0, u, self.period)[1] + self.braking_displacement(v1)
 
-    def reachable(self, v0: Array) -> tuple[Array, Array]:
-        """Lowest and highest period-end speeds [m/s] allowed from v0 (speed cap is hard)."""
+    def reachable(self, v0: Array, span: float | None = None) -> tuple[Array, Array]:
+        """Lowest and highest period-end speeds [m/s] allowed from v0 (speed cap is hard);
+        after `span` [s] instead of a period if given (as `StepPlan.reachable`'s hold)."""
         cap = self.max_speed
-        hi = np.minimum(_rise(v0, self.up, self.down), cap)
-        lo = np.maximum(-_rise(-v0, self.up, self.down), -cap)
+        up, down = self.up, self.down
+        if span is not None:
+            reach = self.loop.max_change(np.full_like(self.period, span))
+            up = np.minimum(self.up * span / self.period, reach)
+            down = np.minimum(self.down * span / self.period, reach)
+        hi = np.minimum(_rise(v0, up, down), cap)
+        lo = np.maximum(-_rise(-v0, up, down), -cap)
         over = lo > hi
         at_cap = np.copysign(cap, v0)
         return np.where(over, at_cap, lo), np.where(over, at_cap, hi)
@@ -64,10 +71,15 @@ class BatchPlan:
         lo, hi = self.reachable(v0)
         if previous is not None:
             known = ~np.isnan(previous)
-            lo_prev, hi_prev = self.reachable(np.where(known, previous, 0.0))
-            agree = known & (np.maximum(lo, lo_prev) <= np.minimum(hi, hi_prev))
-            lo = np.where(agree, np.maximum(lo, lo_prev), lo)
-            hi = np.where(agree, np.minimum(hi, hi_prev), hi)
+            before = np.where(known, previous, 0.0)
+            lo_prev, hi_prev = self.reachable(before)
+            trailing = known & (self.period < LAG_ALLOWANCE_S)  # on the ramp alone (StepPlan's rule)
+            if trailing.any():
+                lo_lag, hi_lag = self.reachable(before, LAG_ALLOWANCE_S)
+                trailing &= np.maximum(lo, lo_lag) <= np.minimum(hi, hi_lag)
+            agree = known & ~trailing & (np.maximum(lo, lo_prev) <= np.minimum(hi, hi_prev))
+            lo = np.where(trailing, lo_prev, np.where(agree, np.maximum(lo, lo_prev), lo))
+            hi = np.where(trailing, hi_prev, np.where(agree, np.minimum(hi, hi_prev), hi))
         stop_now = (lo <= 0.0) & (hi >= 0.0)  # can stop within this period: does that land on the goal?
         can = np.flatnonzero(stop_now)
         if can.size:

@@ -25,6 +25,10 @@ from f110nav.core.speed_loop import SpeedLoop
 _ROOT_STEPS = 64
 #: A stop this close short of the goal [m] ends the root search (far below the 1e-9 m of the grid).
 _STOP_RESIDUAL = 1e-13
+#: A car may trail the targets by this long [s] and still be on their ramp (`target_speed`): a
+#: plant's own tick (simulator.cc's 5 ms) and a few milliseconds of dead time it was not told.
+#: Calls this far apart or more judge the disagreement by their own hold alone.
+LAG_ALLOWANCE_S = 0.025
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,9 @@ class StepPlan:
         deceleration limit, never in a step. `since` [s]: the time from the previous target's
         moment (the end of its hold) to this one's, when shorter than the hold (calls bunched by
         a busy executor): the change from it is limited to what the limits allow in that time.
+        Calls closer together than `LAG_ALLOWANCE_S` follow the previous target's ramp alone
+        while the prediction trails it by no more than that much time's change: a car that
+        takes commands at its own tick cannot follow 1 ms steps, only their ramp.
         """
         span = self.period if hold is None else hold  # how long this target holds [s]
         if since is not None and since < span:
@@ -134,7 +141,12 @@ class StepPlan:
         lo, hi = self.reachable(v0, hold)
         if previous is not None:
             lo_prev, hi_prev = self.reachable(previous, None if span == self.period else span)
-            if max(lo, lo_prev) <= min(hi, hi_prev):
+            if span < LAG_ALLOWANCE_S and _overlap(self.reachable(previous, LAG_ALLOWANCE_S), (lo, hi)):
+                # Calls 1 ms apart: a car that takes commands at its own 5 ms tick, or a few ms
+                # late, trails the ramp by more than one call's change. Bounded by its trailing
+                # speed as well, braking fell to 2.6 of 4 m/s^2 and overshot by 60 mm.
+                lo, hi = lo_prev, hi_prev
+            elif _overlap((lo_prev, hi_prev), (lo, hi)):
                 lo, hi = max(lo, lo_prev), min(hi, hi_prev)
         if lo <= 0.0 <= hi and abs(self.stop_position(v0, 0.0, hold) - remaining) <= snap:
             return 0.0
@@ -178,3 +190,7 @@ def _rise(v0: float, up: float, down: float) -> float:
     if v0 + down <= 0.0:
         return v0 + down
     return (1.0 + v0 / down) * up
+
+
+def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return max(a[0], b[0]) <= min(a[1], b[1])
