@@ -1,7 +1,8 @@
 """Where a process runs on a small machine shared with the car's nodes (Linux CPU affinity).
 
 Two CPUs, a nav node, a simulator and a live view: pinning the node to one CPU and the view to
-the other keeps the view's work off the node's latency (benchmarks/view_latency.py measures it).
+the other keeps the view's own work off the node's CPU (benchmarks/view_latency.py measures what
+the node's latency still loses to it).
 """
 
 from __future__ import annotations
