@@ -51,7 +51,7 @@ def _goals_at_1khz(control_rate: float, adapt: bool) -> tuple[list[float], list[
 
 LEARNED_LAG = pytest.mark.xfail(
     strict=True,
-    reason="issue 11: 24 % past the limit over 25 ms; at 1 kHz the learner fits the car's 5 ms tick as a "
+    reason="issue 11: 17.5 % past the limit over 25 ms; at 1 kHz the learner fits the car's 5 ms tick as a "
     "first-order loop (tau_down ~5 ms), and braking commands led through it overshoot at each tick",
 )
 
@@ -76,3 +76,19 @@ def test_calls_at_1khz_on_a_car_with_a_5ms_tick_keep_the_limits(control_rate: fl
     window = 25  # calls, 25 ms
     rates = np.abs(speeds[window:] - speeds[:-window]) / (times[window:] - times[:-window])
     assert rates.max() <= 4.0 * 1.01, rates.max()
+
+
+@pytest.mark.parametrize("adapt", [False, True], ids=["fixed", "learning"])
+def test_a_first_order_car_called_at_1khz_keeps_the_limits(adapt: bool) -> None:
+    """A lagging loop's prediction trails by its lag already: the ramp rule is not for it. Applied
+    to it, a learned model's lead through the gap saturated this car at 8 m/s^2 (limit 4)."""
+    from f110nav import FirstOrder, Latency, MotionLimits
+    from f110nav.sim import run_drive
+
+    loop = FirstOrder(0.03, 0.02, 8.0)
+    car = load_car("ut-automata-exact").with_changes(speed_loop=loop, latency=Latency(0.0, 0.0))
+    limits = MotionLimits(2.0, 4.0, 4.0)
+    nav = Navigation(limits, Latency(0.0, 0.0), 1000.0, speed_loop=loop.with_max_command(8.0), adapt=adapt)
+    result = run_drive(nav, car, distance=2.0, limits=limits, control_rate=1000.0)
+    assert result.completed and abs(result.final_error_m) <= 1e-3
+    assert result.max_accel_mps2 <= 1.01 * limits.max_accel and result.max_decel_mps2 <= 1.01 * limits.max_decel

@@ -27,7 +27,9 @@ _ROOT_STEPS = 64
 _STOP_RESIDUAL = 1e-13
 #: A car may trail the targets by this long [s] and still be on their ramp (`target_speed`): a
 #: plant's own tick (simulator.cc's 5 ms) and a few milliseconds of dead time it was not told.
-#: Calls this far apart or more judge the disagreement by their own hold alone.
+#: Calls this far apart or more judge the disagreement by their own hold alone, and so does a
+#: lagging loop model (its prediction trails by the lag; a command leading through the gap on
+#: top of it saturated a first-order car at 1 kHz).
 LAG_ALLOWANCE_S = 0.025
 
 
@@ -114,8 +116,9 @@ class StepPlan:
         moment (the end of its hold) to this one's, when shorter than the hold (calls bunched by
         a busy executor): the change from it is limited to what the limits allow in that time.
         Calls closer together than `LAG_ALLOWANCE_S` follow the previous target's ramp alone
-        while the prediction trails it by no more than that much time's change: a car that
-        takes commands at its own tick cannot follow 1 ms steps, only their ramp.
+        while the prediction trails it by no more than that much time's change, unless the loop
+        model lags: a car that takes commands at its own tick cannot follow 1 ms steps, only
+        their ramp.
         """
         span = self.period if hold is None else hold  # how long this target holds [s]
         if since is not None and since < span:
@@ -141,7 +144,8 @@ class StepPlan:
         lo, hi = self.reachable(v0, hold)
         if previous is not None:
             lo_prev, hi_prev = self.reachable(previous, None if span == self.period else span)
-            if span < LAG_ALLOWANCE_S and _overlap(self.reachable(previous, LAG_ALLOWANCE_S), (lo, hi)):
+            trails = span < LAG_ALLOWANCE_S and not self.loop.lags
+            if trails and _overlap(self.reachable(previous, LAG_ALLOWANCE_S), (lo, hi)):
                 # Calls 1 ms apart: a car that takes commands at its own 5 ms tick, or a few ms
                 # late, trails the ramp by more than one call's change. Bounded by its trailing
                 # speed as well, braking fell to 2.6 of 4 m/s^2 and overshot by 60 mm.

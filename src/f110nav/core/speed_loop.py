@@ -47,6 +47,12 @@ class SpeedLoop(ABC):
     def max_change(self, dt: float) -> float:
         """Largest |speed change| [m/s] reachable in `dt` [s] when commanded hard."""
 
+    @property
+    def lags(self) -> bool:
+        """Does the speed trail a step of the command (so the prediction carries the lag and
+        commands lead through it)? No for the ideal and the rate-limited loop."""
+        return False
+
     def command_for(self, v0: float, v1: float, dt: float) -> float:
         """Command [m/s] that moves the speed from v0 to v1 in dt (nearest reachable)."""
         return self._clamp(self._bisect_command(v0, v1, dt))
@@ -243,6 +249,10 @@ class FirstOrder(SpeedLoop):
         # plain loop and the prediction (which uses this model) corrects it period by period.
         return self if self.rest_gain == 1.0 else replace(self, rest_gain=1.0)
 
+    @property
+    def lags(self) -> bool:
+        return True
+
     def propagate(self, v: float, u: float, dt: float) -> tuple[float, float]:
         u = self._clamp(u)
         left = dt
@@ -364,6 +374,10 @@ class Scaled(SpeedLoop):
 
     def max_change(self, dt: float) -> float:
         return self.inner.max_change(dt) * self.gain
+
+    @property
+    def lags(self) -> bool:
+        return self.inner.lags
 
     def braking_excess(self, dv: float, dt: float) -> float:
         return self.inner.braking_excess(dv / self.gain, dt) * self.gain

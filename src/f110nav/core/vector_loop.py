@@ -101,6 +101,12 @@ class VectorLoop:
         """Commands [m/s] that move each speed from v0 to v1 in dt."""
         return self._split1(_rate_command_for, _first_command_for, v0, v1, dt)
 
+    def lags(self) -> NDArray[np.bool_]:
+        """Per car: does its loop lag (first order; `SpeedLoop.lags`)?"""
+        out = np.zeros(self.size, dtype=bool)
+        out[self._first_idx] = True
+        return out
+
     def max_change(self, dt: Array) -> Array:
         """Largest |speed change| [m/s] each loop can make in dt [s]."""
         out = np.empty(self.size)
