@@ -25,11 +25,18 @@ below `--max-load` (other work on a 2-CPU machine distorts the figures) and prin
 measured under.
 
     python benchmarks/ros_latency.py [--quick] [--runs N] [--no-pin] [--profile loopback|fastdds-default]
+        [--nodes echo,events,single] [--rates 40,1000]
+
+`--nodes` says which nodes are measured and in what order (a name may come twice: `events,echo,events`
+measures the echo floor between two runs of the node, so a load that changes over the run shows
+as a change between them); `--rates` which odometry rates (a 1 kHz phase leaves a watching
+page behind for seconds, which loads the CPU the next 40 Hz phase runs on).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -224,6 +231,8 @@ NODES = {
     "f110nav ros nav": [*NAV, "-p", "executor:=events"],
     "f110nav ros nav, SingleThreadedExecutor": [*NAV, "-p", "executor:=single"],
 }
+#: `--nodes` names -> NODES keys.
+SHORT = {"echo": "echo", "events": "f110nav ros nav", "single": "f110nav ros nav, SingleThreadedExecutor"}
 
 
 def measure(car: Car, name: str, rates: tuple[tuple[float, int], ...]) -> list[tuple[Any, ...]]:
@@ -266,13 +275,18 @@ def wait_for_quiet(max_load: float, patience: float) -> float:
 
 
 def table(rows: list[tuple[Any, ...]]) -> None:
-    floor = {rate: p50 for name, rate, _, _, _, p50, *_ in rows if name == "echo"}
+    floors: dict[float, list[float]] = {}
+    for name, rate, _, _, _, p50, *_ in rows:
+        if name == "echo":
+            floors.setdefault(rate, []).append(p50)
+    floor = {rate: float(np.mean(p50s)) for rate, p50s in floors.items()}  # the mean of the echo runs
     print("| node | odometry rate | messages | sent p50 [ms] | sent p99 [ms] | received p50 [ms] | received p99 [ms] "
           "| received max [ms] | received p50 / echo | lost | max stop error [mm] |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, rate, count, s50, s99, r50, r99, rmax, lost, stop in rows:
+        ratio = r50 / floor[rate] if rate in floor else math.nan
         print(f"| {name} | {rate:g} Hz | {count} | {s50:.3f} | {s99:.3f} | {r50:.3f} | {r99:.3f} | {rmax:.3f} "
-              f"| {r50 / floor[rate]:.2f} | {lost} | {'-' if stop != stop else f'{stop:.2f}'} |")  # fmt: skip
+              f"| {ratio:.2f} | {lost} | {'-' if stop != stop else f'{stop:.2f}'} |")  # fmt: skip
 
 
 def ranges(runs: list[list[tuple[Any, ...]]]) -> None:
@@ -312,11 +326,31 @@ def parse() -> argparse.Namespace:
         "--nav-param", action="append", default=[], metavar="NAME:=VALUE",
         help="one more ROS parameter for the nodes under test (repeatable), e.g. adapt:=false",
     )  # fmt: skip
+    parser.add_argument(
+        "--nodes", default=None, metavar="LIST",
+        help="nodes to measure, in order, comma-separated, repeats allowed: echo, events (the nav node on the "
+        "EventsExecutor), single (on the SingleThreadedExecutor); default echo,events,single (--quick: echo,events)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rates", default="40,1000", metavar="LIST",
+        help="odometry rates [Hz] to measure at, comma-separated: 40, 1000 or both (default 40,1000)",
+    )  # fmt: skip
     parser.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)  # internal: the echo process
     options = parser.parse_args()
     if options.runs < 1:
         parser.error(f"--runs must be an integer >= 1, got {options.runs}")
+    options.node_list = _listed(parser, "--nodes", options.nodes, SHORT) if options.nodes else None
+    options.rate_list = [float(r) for r in _listed(parser, "--rates", options.rates, {"40": "40", "1000": "1000"})]
     return options
+
+
+def _listed(parser: argparse.ArgumentParser, option: str, text: str, allowed: dict[str, str]) -> list[str]:
+    """A comma-separated option's values, each one of `allowed` (else a one-line usage error)."""
+    values = [part.strip() for part in text.split(",")]
+    for value in values:
+        if value not in allowed:
+            parser.error(f"{option}: {value!r} is not one of {', '.join(allowed)}")
+    return [allowed[value] for value in values]
 
 
 def main() -> None:
@@ -329,8 +363,8 @@ def main() -> None:
     for name in NODES:
         if name != "echo":
             NODES[name] += [arg for param in options.nav_param for arg in ("-p", param)]
-    rates = QUICK if options.quick else FULL
-    names = ["echo", "f110nav ros nav"] if options.quick else list(NODES)
+    rates = tuple(pair for pair in (QUICK if options.quick else FULL) if pair[0] in options.rate_list)
+    names = options.node_list or (["echo", "f110nav ros nav"] if options.quick else list(NODES))
     with tempfile.TemporaryDirectory(prefix="f110nav-latency-") as folder:
         if options.profile == "fastdds-default":
             empty = Path(folder) / "empty.xml"
@@ -351,6 +385,8 @@ def main() -> None:
         after = load()
     mode = "quick" if options.quick else "full"
     extra = f"; nodes with {' '.join(options.nav_param)}" if options.nav_param else ""
+    if options.nodes or options.rates != "40,1000":
+        extra += f"; nodes {options.nodes or 'default'}, rates {options.rates} Hz"
     print(f"CPU pinning: {'probe on one CPU, node on another' if PIN else 'none'}; profile: {options.profile}{extra}; "
           f"{mode}; 1-minute load average {before:.2f} before, {after:.2f} after; "
           f"{time.perf_counter() - began:.0f} s")  # fmt: skip

@@ -18,7 +18,7 @@ def test_help_is_help_and_runs_nothing() -> None:
     began = time.monotonic()
     result = run("--help")
     assert result.returncode == 0 and time.monotonic() - began < 20
-    for option in ("--quick", "--runs", "--no-pin", "--profile", "--max-load"):
+    for option in ("--quick", "--runs", "--no-pin", "--profile", "--max-load", "--nodes", "--rates"):
         assert option in result.stdout
     assert "--echo-node" not in result.stdout  # internal
     assert "CPU pinning" not in result.stdout  # no measurement ran
@@ -30,3 +30,13 @@ def test_bad_options_are_one_line() -> None:
         "error: --runs must be an integer >= 1, got 0"
     )
     assert run("--profile", "wide").returncode == 2
+
+
+def test_bad_node_and_rate_lists_name_the_option_and_the_choices() -> None:
+    nodes = run("--nodes", "events,fast")
+    assert nodes.returncode == 2
+    assert nodes.stderr.strip().splitlines()[-1].endswith("error: --nodes: 'fast' is not one of echo, events, single")
+    rates = run("--rates", "40,100")
+    assert rates.returncode == 2 and rates.stderr.strip().splitlines()[-1].endswith(
+        "error: --rates: '100' is not one of 40, 1000"
+    )
