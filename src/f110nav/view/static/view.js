@@ -186,32 +186,40 @@ function shownGoal(state) {
   return state.goals.length ? state.goals[state.goals.length - 1] : null;
 }
 
+// A text written only when it changed: writing the same text still costs a style and layout
+// pass of the whole page, each frame.
+function setText(id, text) {
+  const element = $(id);
+  if (element.textContent !== text) element.textContent = text;
+}
+
 function drawText(state, goal) {
   const s = goal && view.selected !== null ? goal.status : state.status;
   const phase = $("phase");
   const name = s ? s.phase : "waiting";
-  phase.textContent = name.replace("_", " ");
-  phase.className = `phase ${name}`;
-  $("reason").textContent = s ? s.reason : "";
-  $("verdict").textContent = goal && goal.done ? `goal reached in ${fmt(goal.doneAt, 2)} s` : "";
-  $("goal").textContent = goal ? `${fmt(goal.d, 3, " m")}${goal.c ? ` on curvature ${fmt(goal.c, 3, " 1/m")}` : ""}` : "–";
-  $("to-go").textContent = s ? fmt(s.distance_to_go * 1000, 1, " mm") : "–";
-  $("command").textContent = s ? fmt(s.command_velocity, 3, " m/s") : "–";
+  setText("phase", name.replace("_", " "));
+  if (phase.className !== `phase ${name}`) phase.className = `phase ${name}`;
+  setText("reason", s ? s.reason : "");
+  setText("verdict", goal && goal.done ? `goal reached in ${fmt(goal.doneAt, 2)} s` : "");
+  setText("goal", goal ? `${fmt(goal.d, 3, " m")}${goal.c ? ` on curvature ${fmt(goal.c, 3, " 1/m")}` : ""}` : "–");
+  setText("to-go", s ? fmt(s.distance_to_go * 1000, 1, " mm") : "–");
+  setText("command", s ? fmt(s.command_velocity, 3, " m/s") : "–");
   const odom = goal && goal.odom.v.length ? goal.odom.v[goal.odom.v.length - 1] : null;
-  $("speed").textContent = fmt(odom, 3, " m/s");
-  $("predicted").textContent = s ? `${fmt(s.predicted_position, 3, " m")}, ${fmt(s.predicted_speed, 3, " m/s")}` : "–";
-  $("odometry").textContent = s ? fmt(s.odometry_position, 4, " m") : "–";
+  setText("speed", fmt(odom, 3, " m/s"));
+  setText("predicted", s ? `${fmt(s.predicted_position, 3, " m")}, ${fmt(s.predicted_speed, 3, " m/s")}` : "–");
+  setText("odometry", s ? fmt(s.odometry_position, 4, " m") : "–");
   const t = goal ? goal.lastTrue : state.lastTrue;
-  $("true-pose").textContent = t
+  setText("true-pose", t
     ? `x ${t.X.toFixed(4)} m, y ${t.Y.toFixed(4)} m, ${(t.th * 180 / Math.PI).toFixed(2)}°; along the arc ${t.p.toFixed(4)} m`
-    : "–";
-  $("rejected").textContent = s ? String(s.rejected_odometry) : "0";
-  $("jumps").textContent = s ? String(s.jumps) : "0";
-  $("learned").textContent = s && s.learned ? s.learned : "–";
+    : "–");
+  setText("rejected", s ? String(s.rejected_odometry) : "0");
+  setText("jumps", s ? String(s.jumps) : "0");
+  setText("learned", s && s.learned ? s.learned : "–");
   const l = state.limits || (goal && goal.profile);
-  $("limits").textContent = l ? `${fmt(l.max_speed, 2, " m/s")}, ${fmt(l.max_accel, 2)} / ${fmt(l.max_decel, 2, " m/s²")}` : "unknown (no T* profile)";
+  setText("limits", l ? `${fmt(l.max_speed, 2, " m/s")}, ${fmt(l.max_accel, 2)} / ${fmt(l.max_decel, 2, " m/s²")}` : "unknown (no T* profile)");
   const events = $("events");
-  if (events.childElementCount !== state.events.length) {
+  if (events.dataset.count !== String(state.events.length)) { // the last 200 shown: a count, not the children
+    events.dataset.count = String(state.events.length);
     events.textContent = "";
     for (const e of state.events.slice(-200)) {
       const li = document.createElement("li");
@@ -222,7 +230,7 @@ function drawText(state, goal) {
     events.scrollTop = events.scrollHeight;
   }
   drawHistory(state, goal);
-  $("notes").textContent = state.ended ? state.ended.text : (view.hello && view.hello.notes) || "";
+  setText("notes", state.ended ? state.ended.text : (view.hello && view.hello.notes) || "");
 }
 
 function drawHistory(state, shown) {
