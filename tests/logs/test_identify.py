@@ -12,7 +12,7 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin
 
 from f110nav import Latency, MotionLimits
-from f110nav.core.speed_loop import FirstOrder
+from f110nav.core.speed_loop import FirstOrder, RateLimited
 from f110nav.logs.excite import run_excitation
 from f110nav.logs.identify import IdentificationError, SpeedLog, excitation, identify
 from f110nav.logs.io import CsvLogger
@@ -96,6 +96,29 @@ def test_dead_times_up_to_one_second_are_found() -> None:
     car = load_car("real-car").with_changes(latency=Latency(0.45, 0.45))
     result = identify(run_excitation(car, seed=3))
     assert result.dead_time == pytest.approx(0.9, abs=0.005) and not result.problems
+
+
+@pytest.mark.parametrize("late", [0.010, 0.025, 0.040])
+def test_one_late_command_does_not_make_a_slewing_car_first_order(late: float) -> None:
+    """A loaded machine delivered one command of a ROS recording late (seen in CI: the car began
+    its first ramp 11 ms after the log says the command went out, 95 % of the rate-limited fit's
+    squared error in those 10 samples). A first-order fit with a 15 ms lag smooths that one
+    corner and won on the total error; the richer model must also win without its best block."""
+    from dataclasses import replace as replaced
+
+    car = load_car("real-car")
+    car = car.with_changes(
+        speed_loop=RateLimited(9.0), odometry=replaced(car.odometry, speed_noise=0.002), latency=Latency(0.0, 0.002)
+    )
+    log = run_excitation(car, seed=2)
+    first = int(np.flatnonzero(np.diff(log.command))[0]) + 1  # the first change of level
+    shifted = log.command_time.copy()
+    shifted[first] -= late  # the log says it was sent `late` s before the car had it
+    result = identify(replace(log, command_time=shifted))
+    assert result.speed_loop.kind == "rate_limited", (result.speed_loop, result.alternatives)
+    assert result.speed_loop.to_dict()["accel"] == pytest.approx(9.0, rel=0.05)
+    on_time = identify(log)
+    assert on_time.speed_loop.kind == "rate_limited"
 
 
 def test_glitches_in_the_odometry_speed_are_named() -> None:

@@ -184,8 +184,9 @@ def identify(
     units = check_units(log)
     fits = {kind: _fit(log, kind, max_dead_time) for kind in MODELS}
     rms = {kind: fit.rms for kind, fit in fits.items()}
-    # The simpler model wins unless the richer one is clearly better.
-    best = fits["rate_limited"] if rms["rate_limited"] <= 1.05 * rms["first_order"] else fits["first_order"]
+    # The simpler model wins unless the richer one is clearly better, all through the log.
+    richer = _clearly_better(log, fits["first_order"], than=fits["rate_limited"])
+    best = fits["first_order"] if richer else fits["rate_limited"]
     values = [best.dead, best.gain, best.rms, *best.params.values()]
     if not all(math.isfinite(v) for v in values):
         raise IdentificationError(f"the fit did not converge to finite values ({best.params})")
@@ -465,6 +466,36 @@ class _Fit:
     @property
     def loop(self) -> SpeedLoop:
         return _build(self.kind, self.point)
+
+
+#: The richer model must cut the rms error by this factor...
+RICHER_GAIN = 1.05
+#: ...over the whole log and without the one of this many equal stretches of it where it gains most.
+RICHER_BLOCKS = 8
+
+
+def _clearly_better(log: SpeedLog, rich: _Fit, *, than: _Fit) -> bool:
+    """Does `rich` describe the log clearly better than the simpler `than`, all through it?
+
+    A loop's lag shows at every change of speed, so a richer model that is right wins in most
+    stretches of the log; one command delivered late by a loaded machine (its ramp starts 10-40 ms
+    after the log says) is one corner that a first-order lag of 15 ms smooths, and that won on
+    the total error alone (CI, a rate-limited car recorded over DDS). So the gain must hold also
+    without the stretch where the richer model gains most."""
+    t = log.odom_time
+    edges = np.linspace(float(t[0]), float(t[-1]), RICHER_BLOCKS + 1)
+    block = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, RICHER_BLOCKS - 1)
+
+    def squared_errors(fit: _Fit) -> NDArray[np.float64]:
+        residual = fit.gain * model_speed(log, fit.dead, fit.loop) - log.odom_speed
+        return np.bincount(block, weights=residual**2, minlength=RICHER_BLOCKS).astype(float)
+
+    simple, richer = squared_errors(than), squared_errors(rich)
+    best = int(np.argmax(simple - richer))
+    factor = RICHER_GAIN**2
+    return bool(
+        simple.sum() > factor * richer.sum() and simple.sum() - simple[best] > factor * (richer.sum() - richer[best])
+    )
 
 
 def _check(log: SpeedLog) -> None:
