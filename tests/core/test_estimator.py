@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from f110nav import Latency, MotionLimits, Navigation, Phase
 from f110nav.core.estimator import ArcEstimator, EstimatorConfig, StampClock, Verdict
 from f110nav.core.prediction import CommandHistory
-from f110nav.core.speed_loop import Ideal
+from f110nav.core.speed_loop import FirstOrder, Ideal
 from f110nav.sim import OdometryErrors, OdometryFaults, load_car, navigation_for, run_drive
 
 LIMITS = MotionLimits(1.0, 4.0, 4.0)
@@ -220,3 +220,73 @@ def test_fuzz_never_yields_a_non_finite_or_out_of_limit_command(
         assert abs(cmd.velocity) <= LIMITS.max_speed + 1e-9
         assert cmd.curvature == curvature
         assert nav.status.phase in set(Phase)
+
+
+ESTIMATOR_RANGES = {  # field: (lowest, highest, how the message spells the range)
+    "position_noise": (1e-6, 1.0, "[1e-06, 1] m"),
+    "speed_noise": (0.0, 1.0, "[0, 1]"),
+    "speed_noise_floor": (1e-6, 1.0, "[1e-06, 1] m/s"),
+    "stamp_jitter": (0.0, 0.1, "[0, 0.1] s"),
+    "process_noise": (1e-6, 100.0, "[1e-06, 100] m/s/sqrt(s)"),
+    "gate": (2.0, 100.0, "[2, 100] sigma"),
+    "min_gate": (0.0, 10.0, "[0, 10] m"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ESTIMATOR_RANGES))
+def test_every_estimator_setting_takes_its_range_and_refuses_beyond_it_by_name(name: str) -> None:
+    from f110nav.errors import ConfigError
+
+    low, high, spelled = ESTIMATOR_RANGES[name]
+    for inside in (low, high):
+        assert getattr(EstimatorConfig(**{name: inside}), name) == inside
+    for outside in (high * 1.01 + 1e-9, low - max(abs(low) * 0.01, 1e-9), math.nan):
+        with pytest.raises(ConfigError) as refused:
+            EstimatorConfig(**{name: outside})
+        assert str(refused.value) == f"estimator.{name} must be a finite number in {spelled}, got {outside}"
+
+
+def test_regular_stamps_is_a_yes_or_no() -> None:
+    from f110nav.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^estimator.regular_stamps must be true or false, got 1$"):
+        EstimatorConfig(regular_stamps=1)  # type: ignore[arg-type]
+
+
+def test_the_estimate_states_its_own_uncertainty_and_narrows_as_measurements_agree() -> None:
+    """Before any odometry there is no estimate time; the first message sets the uncertainty to
+    that message's own noise, position and speed alike, uncorrelated (so position noise does not
+    move the speed); steady agreeing messages narrow both."""
+    history = CommandHistory(horizon=50.0)
+    history.record(0.0, 1.0)
+    loop = FirstOrder(0.1, 0.1, 10.0)  # a lagging loop carries the speed's error into the position
+    est = ArcEstimator(EstimatorConfig(regular_stamps=False, stamp_jitter=0.004), loop)
+    assert not est.initialised and math.isnan(est.estimate().time)
+    est.update(0.0, 0.0, 1.0, history)
+    first = est.estimate()
+    assert first.time == 0.0 and (first.position, first.speed) == (0.0, 1.0)
+    assert first.position_std == pytest.approx(math.sqrt(est.noise.position_var + (1.0 * 0.004) ** 2), rel=1e-12)
+    assert first.speed_std == pytest.approx(math.sqrt(est.noise.speed_var(1.0)), rel=1e-12)
+    for k in range(1, 40):
+        est.update(0.025 * k, 0.025 * k + 0.0005 * (-1) ** k, 1.0, history)  # half a millimetre of noise
+        assert est.estimate().speed == pytest.approx(1.0, abs=0.05)  # a tenth of the noise, not a jump
+    later = est.estimate()
+    assert 0.0 < later.position_std < 0.8 * first.position_std
+    assert 0.0 < later.speed_std < 0.8 * first.speed_std
+
+
+def test_a_car_come_to_rest_forgets_the_models_bias_and_averages_the_odometry() -> None:
+    """The model's prediction ran 10 mm ahead of the car and the filter trusted it; once the car
+    stands under zero commands the estimate follows the odometry within a few messages, where
+    a filter that kept trusting its model would take many more."""
+    history = CommandHistory(horizon=50.0)
+    history.record(0.0, 1.0)
+    history.record(1.0, 0.0)  # ideal loop: stopped at 1.0 m from t = 1 s on, in the model
+    est = ArcEstimator(EstimatorConfig(regular_stamps=False, process_noise=1e-4), Ideal())
+    for k in range(41):  # odometry agrees with the model while driving...
+        est.update(0.025 * k, 0.025 * k, 1.0, history)
+    for k in range(41, 120):  # ...and stands 10 mm short of it
+        est.update(0.025 * k, 0.990, 0.0, history)
+        if k == 41 + 8:
+            assert est.estimate().position == pytest.approx(0.990, abs=1.5e-3)
+    assert est.estimate().position == pytest.approx(0.990, abs=0.3e-3)
