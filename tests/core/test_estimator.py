@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -239,10 +240,12 @@ def test_every_estimator_setting_takes_its_range_and_refuses_beyond_it_by_name(n
 
     low, high, spelled = ESTIMATOR_RANGES[name]
     for inside in (low, high):
-        assert getattr(EstimatorConfig(**{name: inside}), name) == inside
+        setting: dict[str, Any] = {name: inside}
+        assert getattr(EstimatorConfig(**setting), name) == inside
     for outside in (high * 1.01 + 1e-9, low - max(abs(low) * 0.01, 1e-9), math.nan):
+        setting = {name: outside}
         with pytest.raises(ConfigError) as refused:
-            EstimatorConfig(**{name: outside})
+            EstimatorConfig(**setting)
         assert str(refused.value) == f"estimator.{name} must be a finite number in {spelled}, got {outside}"
 
 
