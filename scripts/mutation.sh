@@ -7,6 +7,7 @@
 #   MUTATION_TESTS="tests/core/test_speed_loop.py" scripts/mutation.sh FILE
 #                                                    # only these tests (a lower bound on the kill
 #                                                    # rate, far quicker for functions every test runs)
+#   MUTATION_SURVIVORS=DIR scripts/mutation.sh FILE  # also write each survivor's diff to DIR/<mutant>.diff
 #
 # mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
 # its own (.venv-mutation) where f110nav itself is not installed, on a copy of the committed
@@ -51,4 +52,9 @@ TOML
   tested=$((killed + survived + timeout))
   share=$(python3 -c "print(f'{100 * ($killed + $timeout) / max($tested, 1):.0f} %')")
   echo "| ${file#src/f110nav/} | $total | $killed | $survived | $untested | $timeout | $share |"
+  if [ -n "${MUTATION_SURVIVORS:-}" ]; then
+    mkdir -p "$MUTATION_SURVIVORS"
+    (cd "$WORK/tree" && "$VENV/bin/mutmut" results 2>/dev/null | awk -F': ' '$NF == "survived" {print $1}' | sed 's/^ *//' |
+      while read -r name; do "$VENV/bin/mutmut" show "$name" > "$MUTATION_SURVIVORS/$name.diff" 2>&1; done)
+  fi
 done
