@@ -280,16 +280,35 @@ def test_the_estimate_states_its_own_uncertainty_and_narrows_as_measurements_agr
 
 def test_a_car_come_to_rest_forgets_the_models_bias_and_averages_the_odometry() -> None:
     """The model's prediction ran 10 mm ahead of the car and the filter trusted it; once the car
-    stands under zero commands the estimate follows the odometry within a few messages, where
-    a filter that kept trusting its model would take many more."""
+    stands under zero commands the estimate follows the odometry from the first message there
+    (0.1 mm off), where a filter that kept trusting its model stayed 7-9 mm off for five."""
     history = CommandHistory(horizon=50.0)
     history.record(0.0, 1.0)
     history.record(1.0, 0.0)  # ideal loop: stopped at 1.0 m from t = 1 s on, in the model
     est = ArcEstimator(EstimatorConfig(regular_stamps=False, process_noise=1e-4), Ideal())
     for k in range(41):  # odometry agrees with the model while driving...
         est.update(0.025 * k, 0.025 * k, 1.0, history)
-    for k in range(41, 120):  # ...and stands 10 mm short of it
+    est.update(0.025 * 41, 0.990, 0.0, history)  # ...and stands 10 mm short of it
+    assert est.estimate().position == pytest.approx(0.990, abs=0.5e-3)  # 9.3 mm off without forgetting
+    for k in range(42, 120):
         est.update(0.025 * k, 0.990, 0.0, history)
-        if k == 41 + 8:
-            assert est.estimate().position == pytest.approx(0.990, abs=1.5e-3)
-    assert est.estimate().position == pytest.approx(0.990, abs=0.3e-3)
+    assert est.estimate().position == pytest.approx(0.990, abs=0.1e-3)
+
+
+def test_an_offset_below_a_jump_is_one_outlier_then_followed() -> None:
+    """The odometry moves 0.1 m (beyond the gate, below the 0.3 m jump threshold) and stays
+    there: the first such message is an outlier, the second says the model is off, and from it
+    the estimate follows the odometry (position at once, the speed within a few messages)."""
+    history = CommandHistory(horizon=50.0)
+    history.record(0.0, 1.0)
+    est = ArcEstimator(EstimatorConfig(regular_stamps=False), Ideal(), jump_threshold=0.3)
+    for k in range(40):
+        assert est.update(0.025 * k, 0.025 * k, 1.0, history) is Verdict.ACCEPTED
+    verdicts = [est.update(0.025 * k, 0.025 * k + 0.1, 1.0, history) for k in range(40, 42)]
+    assert verdicts == [Verdict.OUTLIER, Verdict.ACCEPTED]
+    assert est.estimate().position == pytest.approx(0.025 * 41 + 0.1, abs=2e-3)
+    for k in range(42, 60):
+        assert est.update(0.025 * k, 0.025 * k + 0.1, 1.0, history) is Verdict.ACCEPTED
+    settled = est.estimate()
+    assert settled.position == pytest.approx(0.025 * 59 + 0.1, abs=1e-3)
+    assert settled.speed == pytest.approx(1.0, abs=0.02)
