@@ -73,7 +73,9 @@ class BatchPlan:
             known = ~np.isnan(previous)
             before = np.where(known, previous, 0.0)
             lo_prev, hi_prev = self.reachable(before)
-            trailing = known & (self.period < LAG_ALLOWANCE_S) & ~self.loop.lags()  # StepPlan's rule
+            trailing = known & (self.period < LAG_ALLOWANCE_S)  # StepPlan's rule...
+            if trailing.any():  # ...for lagless loops (the mask is not built at 20-40 Hz)
+                trailing &= ~self.loop.lags()
             if trailing.any():
                 lo_lag, hi_lag = self.reachable(before, LAG_ALLOWANCE_S)
                 trailing &= np.maximum(lo, lo_lag) <= np.minimum(hi, hi_lag)
