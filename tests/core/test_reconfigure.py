@@ -11,6 +11,7 @@ import pytest
 
 from f110nav import ConfigError, DriveCommand, Latency, MotionLimits, Navigation, RateLimited
 from f110nav.sim import run_drive
+from f110nav.sim.closed_loop import run_goals
 from tests.helpers import HeldLearner, exact_ut
 
 LIMITS = MotionLimits(max_speed=2.0, max_accel=4.0, max_decel=4.0)
@@ -108,3 +109,117 @@ def test_a_bad_value_mid_drive_is_refused_and_changes_nothing() -> None:
     with pytest.raises(ConfigError, match="control_rate"):
         nav.reconfigure(control_rate=0.0)
     assert nav.limits == LIMITS and nav.tolerance == 0.001 and nav.control_rate == RATE
+    timed = Navigation(LIMITS, Latency(), RATE, command_timeout=0.5)  # the car's own timeout
+    with pytest.raises(ConfigError, match=r"control_rate .*outlasts the car's command timeout of 0\.5 s"):
+        timed.reconfigure(control_rate=1.5)
+    assert timed.control_rate == RATE
+
+
+def _held(nav: Navigation) -> dict[str, Any]:
+    """What a controller holds that its settings decide (the told car, the plan, the jump
+    threshold, the history's horizon, the learner's and the estimator's told model)."""
+    learner, estimator = nav._learner, nav._estimator
+    return {
+        "limits": nav.limits, "latency": nav.latency, "speed_loop": nav.speed_loop, "loop in use": nav._loop,
+        "control_rate": nav.control_rate, "period": nav.period, "tolerance": nav.tolerance,
+        "odom_timeout": nav.odom_timeout, "rearm_distance": nav.rearm_distance,
+        "command_timeout": nav.command_timeout, "plan": nav._plan, "jump threshold": nav._jump_threshold,
+        "history horizon": nav._history._horizon, "offset": nav._offset,
+        "learner": None if learner is None else (learner.told_loop, learner.told_latency, learner.period),
+        "estimator": None if estimator is None else (estimator.config, estimator._loop, estimator.jump_threshold),
+    }  # fmt: skip
+
+
+_TOLD = {"latency": Latency(0.02, 0.03), "speed_loop": RateLimited(9.0), "control_rate": 40.0}
+
+
+@pytest.mark.parametrize("estimator", [True, False], ids=["estimator", "raw"])
+@pytest.mark.parametrize("adapt", [True, False], ids=["adapt", "fixed"])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"latency": Latency(0.02, 0.06)},
+        {"latency": Latency(0.05, 0.03)},
+        {"speed_loop": RateLimited(6.0)},
+        {"limits": replace(LIMITS, max_speed=3.0)},
+        {"control_rate": 25.0},
+        {"tolerance": 0.004},
+        {"odom_timeout": 0.4},
+        {"latency": Latency(0.0, 0.1), "speed_loop": RateLimited(7.0), "control_rate": 50.0, "tolerance": 0.015},
+    ],
+    ids=lambda c: ",".join(c),
+)
+def test_a_reconfigured_controller_holds_what_one_built_with_its_settings_holds(
+    changes: dict[str, Any], adapt: bool, estimator: bool
+) -> None:
+    """Mid-drive, on a second goal: every setting and what it decides is the new one's. What
+    was learned of the car stays only while the told car (latency, speed loop) is unchanged."""
+    from f110nav.core.control_law import StepPlan
+    from f110nav.core.estimator import EstimatorConfig
+
+    config = EstimatorConfig() if estimator else None
+    build = {"limits": LIMITS, **_TOLD, "adapt": adapt, "estimator": config, "command_timeout": 0.5}
+    nav = Navigation(**build)  # type: ignore[arg-type]
+    phases: list[str] = []
+    learned: list[dict[str, Any]] = []
+
+    class Watch(_ChangedAt):
+        def run(self, now: float) -> DriveCommand:
+            if not self.changed and now >= self.at:
+                phases.append(self.nav.status.phase.value)
+                learned.append(_held(self.nav))
+                self.nav.reconfigure(**self.changes)
+                learned.append(_held(self.nav))
+                self.changed = True
+            return self.nav.run(now)
+
+    controller = Watch(nav, 2.5, changes)  # the first goal took 1.3 s; the second ends near 3.6 s
+    results = run_goals(controller, exact_ut(), goals=[(1.0, 0.0), (-1.5, 0.0)], limits=LIMITS, control_rate=40.0)
+    assert controller.changed and phases[0] in ("accelerate", "brake") and all(r.completed for r in results)
+    held, expected = learned[1], _held(Navigation(**{**build, **changes}))
+    if "latency" not in changes and "speed_loop" not in changes:  # what was in use stays
+        for name in ("loop in use", "offset"):
+            expected[name] = learned[0][name]
+        expected["plan"] = StepPlan.build(expected["limits"], learned[0]["loop in use"], expected["period"])
+        expected["learner"] = learned[0]["learner"]  # kept as it was: the car did not change
+        if estimator:
+            expected["estimator"] = (config, learned[0]["loop in use"], expected["estimator"][2])
+    assert held == expected, {k: (held[k], expected[k]) for k in held if held[k] != expected[k]}
+
+
+def test_a_retold_actuation_latency_moves_the_commands_in_flight_by_the_change() -> None:
+    """The commands already sent take effect that much later (the car did not change; what
+    the controller knows of when they act did), and the drive still stops on the goal."""
+    car = exact_ut().with_changes(latency=Latency(0.0, 0.06))
+    nav = Navigation(LIMITS, Latency(0.0, 0.03), RATE, speed_loop=car.controller_speed_loop(), adapt=False)
+    effects: list[list[float]] = []
+
+    class Watch(_ChangedAt):
+        def run(self, now: float) -> DriveCommand:
+            if not self.changed and now >= self.at:
+                effects.append([c.effect_time for c in self.nav._history._sent])
+                self.nav.reconfigure(**self.changes)
+                effects.append([c.effect_time for c in self.nav._history._sent])
+                self.changed = True
+            return self.nav.run(now)
+
+    watched = Watch(nav, 0.8, {"latency": Latency(0.0, 0.06)})
+    result = run_drive(watched, car, distance=3.0, limits=LIMITS, control_rate=RATE)
+    before, after = effects
+    assert len(before) > 5 and np.allclose(np.subtract(after, before), 0.03, atol=1e-12)
+    assert nav.latency == Latency(0.0, 0.06)
+    assert result.completed and abs(result.final_error_m) <= 1e-3
+
+
+def test_a_goal_turning_exactly_as_tight_as_the_new_limit_is_kept() -> None:
+    """The curvature limit holds the goal in progress to at most the limit (equal is allowed);
+    a tighter goal is refused with the reason and the value."""
+    nav = Navigation(LIMITS, Latency(), RATE)
+    nav.set_goal(1.0, 0.8)
+    nav.reconfigure(limits=replace(LIMITS, max_curvature=0.8))
+    assert nav.limits.max_curvature == 0.8
+    with pytest.raises(ConfigError) as refused:
+        nav.reconfigure(limits=replace(LIMITS, max_curvature=0.79))
+    text = str(refused.value)
+    assert "max_curvature" in text and "at least 0.8 1/m while the goal in progress turns that tight" in text
+    assert "0.79" in text

@@ -352,9 +352,11 @@ class Navigation:
         threshold = limits.max_speed * (doubt + self.period) + 0.05
         renew = told_changed or threshold != self._jump_threshold
         self._jump_threshold = threshold
+        # The commands in flight act `shift` later (0 unless the actuation latency was re-told);
+        # the history kept follows the new dead time, period and timeout.
+        self._history.retime(shift, horizon=1.0 + latency.total + doubt + self.odom_timeout)
         if told_changed:
             self.latency, self.speed_loop, self._loop, self._offset = latency, loop, loop, 0.0
-            self._history.retime(shift, horizon=1.0 + latency.total + doubt + self.odom_timeout)
             if self._learner is not None:
                 self._learner = CarLearner(loop, latency, self.period, noise=self._noise)
                 self._unobserved.clear()  # measured under the old dead time
