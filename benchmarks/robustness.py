@@ -15,7 +15,9 @@ Columns: false done (done reported while the odometry-observable error is beyond
 car still moves), runaways (past the goal by more than 0.2 m, or never at rest), |error| in mm
 (goal minus the travel the odometry can observe: with an untold scale error the true travel
 differs by that scale, which nothing on board can see), slack = (T - T* - dead time) / control
-period, limit excess = how far the true motion went beyond a speed, acceleration or
+period, with T* the minimum time of the true travel that odometry goal asks for (the goal / the
+odometry's scale as corrected: a car whose odometry reads 3 % short must truly drive 3 % farther,
+within the same true limits), limit excess = how far the true motion went beyond a speed, acceleration or
 deceleration limit [%]. "2nd" columns: the second goal of the same controller.
 """
 
@@ -37,6 +39,7 @@ from f110nav import FirstOrder, Latency, MotionLimits, Navigation, RateLimited, 
 from f110nav.baselines import RuckigOnline, SeedCheckpoint11, SeedCheckpoint12
 from f110nav.core.estimator import EstimatorConfig
 from f110nav.core.navigation import Controller
+from f110nav.core.profile import optimal_time
 from f110nav.sim import CarModel, DriveResult, OdometryFaults, load_car
 from f110nav.sim.closed_loop import run_goals
 
@@ -199,7 +202,8 @@ def _judge(
     at_rest = abs(float(result.speed[-1])) <= 1e-3
     runaway = past > RUNAWAY_M or not at_rest
     false_done = result.completed and (abs(error) > FALSE_DONE_M or not at_rest)
-    slack = (result.excess_time_s - result.dead_time_s) / result.control_period_s
+    t_star = optimal_time(result.distance / seen, limits)  # the true travel the odometry goal asks for
+    slack = (result.time_s - t_star - result.dead_time_s) / result.control_period_s
     excess = max(
         result.max_speed_mps / limits.max_speed,
         result.max_accel_mps2 / limits.max_accel,
