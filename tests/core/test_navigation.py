@@ -330,3 +330,83 @@ def test_rest_is_confirmed_through_odometry_noise_but_not_through_a_creep() -> N
     few = times[:12]
     creep = 2.0 + 0.0006 * (few - few.mean()) / (few[-1] - few[0])
     assert not rest_confirms(*_rest_sums(few, creep), goal=2.0, tolerance=0.001)
+
+
+def test_two_loops_are_the_same_model_within_half_a_percent_of_every_constant() -> None:
+    """A learned model this close to the one in use is not swapped in (`_close_loops`)."""
+    from f110nav import RateLimited
+    from f110nav.core.navigation import _close_loops
+    from f110nav.core.speed_loop import Scaled
+
+    fo = FirstOrder(0.15, 0.10, 6.0)
+    assert _close_loops(RateLimited(9.0), RateLimited(9.0 * 1.004))
+    assert not _close_loops(RateLimited(9.0), RateLimited(9.0 * 1.006))
+    assert _close_loops(fo, FirstOrder(0.15 * 1.004, 0.10 * 0.996, 6.0))
+    assert not _close_loops(fo, FirstOrder(0.15, 0.10 * 1.006, 6.0))
+    assert not _close_loops(fo, FirstOrder(0.15, 0.10, 6.0, rest_gain=0.5, rest_speed=0.1))  # a rest gain more
+    assert not _close_loops(fo, RateLimited(6.0)) and not _close_loops(RateLimited(6.0), fo)
+    assert _close_loops(Scaled(fo, 1.03), Scaled(FirstOrder(0.15 * 1.004, 0.10, 6.0), 1.0305))
+    assert not _close_loops(Scaled(fo, 1.03), Scaled(fo, 1.032))  # the gain 0.002 apart
+    assert not _close_loops(Scaled(fo, 1.03), Scaled(FirstOrder(0.16, 0.10, 6.0), 1.03))
+    assert not _close_loops(Scaled(fo, 1.03), fo) and not _close_loops(fo, Scaled(fo, 1.03))
+
+
+class _StatusLog:
+    """Navigation, with its status after every `run` kept."""
+
+    def __init__(self, nav: Navigation) -> None:
+        self.nav = nav
+        self.seen: list[Any] = []
+
+    def run(self, now: float) -> DriveCommand:
+        command = self.nav.run(now)
+        self.seen.append(self.nav.status)
+        return command
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.nav, name)
+
+
+@pytest.mark.parametrize(
+    ("speed_loop", "told_factor", "last_wait", "moves"),
+    [
+        (None, 0.75, "limit cycle: coming to rest before a correction", True),
+        (FirstOrder(0.15, 0.10, 6.0), 1.2, "at rest within tolerance, confirming", False),
+    ],
+)
+def test_the_limit_cycle_guard_reports_each_step_of_its_correction(
+    speed_loop: Any, told_factor: float, last_wait: str, moves: bool
+) -> None:
+    """Told the dead time 25 % short or 20 % long, not learning, on raw odometry: the drive
+    cycles around the goal, the guard latches, and the status says so step by step (what the
+    page and /nav/status show): come to rest, correct open loop, confirm, done."""
+    car = exact_ut().with_changes(latency=Latency(0.085, 0.085))
+    if speed_loop is not None:
+        car = car.with_changes(speed_loop=speed_loop)
+    limits = MotionLimits(1.0, 2.0, 2.0)
+    told = Latency(0.085 * told_factor, 0.085 * told_factor)
+    nav = Navigation(limits, told, 20.0, speed_loop=car.controller_speed_loop(), estimator=None, adapt=False)
+    log = _StatusLog(nav)
+    result = run_drive(log, car, distance=0.4, limits=limits, control_rate=20.0)
+    assert result.completed and abs(result.final_error_m) <= 1e-3
+    steps = [(s.phase.value, s.reason) for s in log.seen]
+    latched = steps.index(("brake", "limit cycle near the goal: correcting open loop from rest"))
+    waits = [i for i, step in enumerate(steps) if step == ("settle", "limit cycle: coming to rest before a correction")]
+    corrections = [i for i, step in enumerate(steps) if step == ("correct", "open-loop correction from rest")]
+    assert waits and latched < waits[0]
+    assert bool(corrections) == moves  # a move open loop, or the car came to rest on the goal
+    assert not corrections or waits[0] < corrections[0]  # a correction starts from rest, never before
+    first = len(steps) - len(result.control.t)  # the trace starts at the goal
+    assert steps[first - 1][0] == "idle" and log.seen[first].goal == 0.4  # warm-up, then the goal
+    true_speed = np.asarray(result.control.true_speed)
+    for i in corrections:
+        if steps[i - 1][0] == "settle":  # the first command of a move: the car stood still
+            assert abs(true_speed[i - first]) <= nav.rest_speed
+    assert last_wait in [reason for phase, reason in steps if phase == "settle"]
+    assert steps[-1] == ("done", "at rest at the goal")
+    travel = np.asarray(result.control.true_travel)
+    for i in waits + corrections:
+        status = log.seen[i]
+        assert status.distance_to_go == pytest.approx(0.4 - status.predicted_position, abs=1e-9)
+        assert abs(status.predicted_position - travel[i - first]) <= 0.01  # where the car is, within its last moves
+        assert abs(status.predicted_speed - true_speed[i - first]) <= 0.2  # how fast, within a move's speeds
