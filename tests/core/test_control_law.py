@@ -119,3 +119,41 @@ def test_the_root_search_takes_a_handful_of_evaluations(loop: SpeedLoop) -> None
         plan.target_speed(remaining, v0, hold=hold)
         counts.append(calls)
     assert np.median(counts) <= 8 and np.mean(counts) <= 10, (np.median(counts), np.mean(counts))
+
+
+@pytest.mark.parametrize("gain", [0.97, 1.0, 1.03])
+def test_a_scaled_loop_is_planned_within_the_limits_whatever_the_scale_is_of(gain: float) -> None:
+    """Odometry reading `gain` x the loop's speed is a scale error of the odometry (the car
+    moves at the loop's speed) or of the loop (at what odometry reads): the plan, in odometry
+    units, keeps both within the limits (limits x min(1, gain))."""
+    from f110nav.core.speed_loop import Scaled
+
+    limits = MotionLimits(3.0, 4.0, 5.0)
+    plan = StepPlan.build(limits, Scaled(RateLimited(9.0), gain), 0.025)
+    factor = min(1.0, gain)
+    assert plan.max_speed == pytest.approx(3.0 * factor, rel=1e-12)
+    assert plan.up == pytest.approx(4.0 * 0.025 * factor, rel=1e-12)
+    assert plan.down == pytest.approx(5.0 * 0.025 * factor, rel=1e-12)
+
+
+@pytest.mark.parametrize("scale_error", [-0.03, 0.03])
+def test_a_car_whose_odometry_reads_off_stays_within_its_true_limits_on_a_model_that_knows(
+    scale_error: float,
+) -> None:
+    """Told the odometry's gain (as learning finds it), the car's true motion stays within the
+    limits: 3 % past the speed limit when the odometry reads 3 % short, planned unscaled."""
+    from f110nav import Latency, Navigation
+    from f110nav.core.speed_loop import Scaled
+    from f110nav.sim import OdometryErrors, load_car, run_drive
+
+    car = load_car("ut-automata-exact")
+    car = car.with_changes(odometry=OdometryErrors(scale_error=scale_error))
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    told = Scaled(car.controller_speed_loop(), 1.0 + scale_error)
+    nav = Navigation(limits, Latency(), 40.0, speed_loop=told, model_known=True, adapt=False, estimator=None)
+    result = run_drive(nav, car, distance=5.0, limits=limits, control_rate=40.0)
+    assert result.completed and abs(result.odometry_error_m) <= 1e-3
+    assert result.max_speed_mps <= 3.0 * (1.0 + 1e-9)
+    assert result.max_accel_mps2 <= 4.0 * (1.0 + 1e-6) and result.max_decel_mps2 <= 4.0 * (1.0 + 1e-6)
+    gain = 1.0 + scale_error
+    assert result.max_speed_mps >= 3.0 * min(1.0, gain) / gain * 0.999  # and no slower than that

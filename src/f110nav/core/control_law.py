@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, replace
 
 from f110nav.core.limits import MotionLimits
-from f110nav.core.speed_loop import SpeedLoop
+from f110nav.core.speed_loop import Scaled, SpeedLoop
 
 _ROOT_STEPS = 64
 #: A stop this close short of the goal [m] ends the root search (far below the 1e-9 m of the grid).
@@ -48,9 +48,13 @@ class StepPlan:
     def build(cls, limits: MotionLimits, loop: SpeedLoop, period: float) -> StepPlan:
         loop = loop.for_planning()
         reach = loop.max_change(period)
-        up = min(limits.max_accel * period, reach)
-        down = min(limits.max_decel * period, reach)
-        max_speed = min(limits.max_speed, loop.max_command)
+        # Odometry that reads `gain` x the loop's speed: a scale error of the odometry (the car
+        # moves at the loop's speed) or of the loop (at what odometry reads). Within the limits
+        # either way: planned in odometry units, limits x min(1, gain).
+        scale = min(1.0, loop.gain) if isinstance(loop, Scaled) else 1.0
+        up = min(limits.max_accel * period * scale, reach)
+        down = min(limits.max_decel * period * scale, reach)
+        max_speed = min(limits.max_speed * scale, loop.max_command)
         return cls(period, up, down, max_speed, loop.braking_excess(down, period), loop)
 
     def braking_displacement(self, speed: float) -> float:
