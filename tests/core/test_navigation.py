@@ -410,3 +410,64 @@ def test_the_limit_cycle_guard_reports_each_step_of_its_correction(
         assert status.distance_to_go == pytest.approx(0.4 - status.predicted_position, abs=1e-9)
         assert abs(status.predicted_position - travel[i - first]) <= 0.01  # where the car is, within its last moves
         assert abs(status.predicted_speed - true_speed[i - first]) <= 0.2  # how fast, within a move's speeds
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"odometry_scale": 0.4}, "odometry_scale must be a finite number in [0.5, 2], got 0.4"),
+        ({"odometry_scale": 2.1}, "odometry_scale must be a finite number in [0.5, 2], got 2.1"),
+        ({"tolerance": 0.0}, "tolerance must be a finite number in (0, 1] m, got 0.0"),
+        ({"tolerance": 1.5}, "tolerance must be a finite number in (0, 1] m, got 1.5"),
+        ({"odom_timeout": 0.0}, "odom_timeout must be a finite number in (0, 10] s, got 0.0"),
+        ({"odom_timeout": 10.5}, "odom_timeout must be a finite number in (0, 10] s, got 10.5"),
+        ({"rest_speed": -0.1}, "rest_speed must be a finite number in [0, 1] m/s, got -0.1"),
+        ({"rest_speed": 1.5}, "rest_speed must be a finite number in [0, 1] m/s, got 1.5"),
+        ({"rearm_distance": 0.0005}, "rearm_distance must be a finite number in [0.001, inf) m, got 0.0005"),
+        ({"max_stamp_lead": -1.0}, "max_stamp_lead must be a finite number in [0, 10] s, got -1.0"),
+        ({"max_stamp_lead": 11.0}, "max_stamp_lead must be a finite number in [0, 10] s, got 11.0"),
+        ({"command_timeout": 0.0}, "command_timeout must be a finite number in (0, 10] s, got 0.0"),
+        ({"command_timeout": 10.5}, "command_timeout must be a finite number in (0, 10] s, got 10.5"),
+        (
+            {"control_rate": 20.0, "command_timeout": 0.04},
+            "control_rate must be above 25 Hz: a period of 0.05 s outlasts the car's command timeout of 0.04 s, "
+            "got 20.0",
+        ),
+        ({"adapt": "yes"}, "adapt must be true or false, got 'yes'"),
+        ({"model_known": 1}, "model_known must be true or false, got 1"),
+    ],
+)
+def test_every_setting_out_of_range_is_refused_naming_it_its_range_and_unit(
+    settings: dict[str, Any], message: str
+) -> None:
+    with pytest.raises(ConfigError) as refused:
+        Navigation(MotionLimits(1.0, 2.0, 2.0), **settings)
+    assert str(refused.value) == message
+    assert refused.value.field == next(iter(settings))
+
+
+def test_every_setting_at_the_ends_of_its_range_is_taken_as_given() -> None:
+    ends = [
+        {"odometry_scale": 0.5, "tolerance": 1.0, "rearm_distance": 1.0, "odom_timeout": 10.0, "rest_speed": 0.0},
+        {"odometry_scale": 2.0, "tolerance": 0.0005, "rearm_distance": 0.0005, "rest_speed": 1.0},
+        {"max_stamp_lead": 10.0, "command_timeout": 10.0, "control_rate": 1000.0, "adapt": False, "model_known": True},
+        {"max_stamp_lead": 0.0},
+        {"control_rate": 25.0001, "command_timeout": 0.04},  # a period just inside the car's timeout
+    ]
+    for settings in ends:
+        nav = Navigation(MotionLimits(1.0, 2.0, 2.0), **settings)  # type: ignore[arg-type]
+        for name, value in settings.items():
+            assert getattr(nav, name) == value, name
+
+
+def test_a_new_controller_reports_no_goal_then_no_odometry() -> None:
+    nav = Navigation(MotionLimits(1.0, 2.0, 2.0))
+    status = nav.status
+    assert (status.phase, status.reason, status.done, status.rejected_odometry, status.jumps) == (
+        Phase.IDLE, "no goal", False, 0, 0,
+    )  # fmt: skip
+    numbers = [status.goal, status.curvature, status.measured_position, status.predicted_position]
+    numbers += [status.predicted_speed, status.distance_to_go, status.target_speed, status.odometry_position]
+    assert numbers == [0.0] * 8 and status.learned is None and not nav.done
+    assert nav.run(0.0) == DriveCommand(0.0, 0.0)
+    assert (nav.status.phase, nav.status.reason) == (Phase.NO_ODOMETRY, "no odometry received yet")
