@@ -375,3 +375,70 @@ def test_a_command_overridden_is_what_the_learner_fits_the_car_to() -> None:
     assert isinstance(fitted, FirstOrder)
     assert fitted.tau_up == pytest.approx(0.25, rel=0.05)
     assert fitted.tau_down == pytest.approx(0.15, rel=0.05)
+
+
+def test_the_lead_while_unconfirmed_is_that_of_a_loop_a_third_as_slow() -> None:
+    """Until the data confirm it, a command leads as for the model's loop a third as slow (its
+    rate x 3), through the odometry's gain if one was learned; a lag below a 5 ms tick a third
+    as long is no lag (led as an ideal loop); a rate limit leads as it is."""
+    from f110nav import Latency, RateLimited
+    from f110nav.core.odometry_noise import OdometryNoise
+    from f110nav.core.speed_loop import Ideal, Scaled
+
+    learner = learning.CarLearner(RateLimited(9.0), Latency(), 0.025, noise=OdometryNoise(0.002, 0.02, 0.005))
+    base = FirstOrder(0.15, 0.09, 6.0, max_command=8.0, rest_gain=0.3, rest_speed=0.1)
+    lead = learner._slower_lead(base)
+    assert isinstance(lead, FirstOrder)
+    assert (lead.tau_up, lead.tau_down, lead.saturation) == pytest.approx((0.05, 0.03, 18.0), rel=1e-12)
+    assert (lead.rest_gain, lead.max_command) == (0.3, learner._max_command)
+    scaled = learner._slower_lead(Scaled(base, 0.97))
+    assert isinstance(scaled, Scaled) and scaled.gain == 0.97 and scaled.inner == lead
+    assert isinstance(learner._slower_lead(FirstOrder(0.01, 0.011, 6.0)), Ideal)  # 3.3 and 3.7 ms
+    assert isinstance(learner._slower_lead(FirstOrder(0.011, 0.01, 6.0)), Ideal)
+    assert isinstance(learner._slower_lead(FirstOrder(0.013, 0.01, 6.0)), FirstOrder)  # 4.3 ms up: a lag
+    assert isinstance(learner._slower_lead(FirstOrder(0.01, 0.013, 6.0)), FirstOrder)
+    assert learner._slower_lead(RateLimited(9.0)) == RateLimited(9.0)
+
+
+def test_the_learned_model_reports_what_was_fitted_and_how_well() -> None:
+    """Before any fit: nothing learned, no confidence. After a drive on an ESC car told
+    exactly but for its odometry, which reads 3 % short: the dead time and the loop as told,
+    the odometry's gain apart from the loop, and a confidence that is 1 / the fit's score."""
+    import math
+
+    from f110nav import Latency
+    from f110nav.sim import OdometryErrors
+    from f110nav.sim.closed_loop import run_goals
+
+    loop = FirstOrder(0.15, 0.10, 6.0)
+    car = exact_ut().with_changes(
+        speed_loop=loop, latency=Latency(0.085, 0.085), odometry=OdometryErrors(scale_error=-0.03)
+    )
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    nav = Navigation(limits, Latency(0.085, 0.085), 40.0, speed_loop=loop, adapt=True)
+    assert nav._learner is not None
+    first = nav._learner.model()
+    assert (first.samples, first.active, first.confidence, first.odometry_gain) == (0, False, 0.0, 1.0)
+    assert math.isnan(first.score_learned) and math.isnan(first.score_told)
+    assert first.dead_time == pytest.approx(0.17, abs=1e-12) and first.speed_loop.kind == "first_order"
+    run_goals(nav, car, goals=[(5.0, 0.0)], limits=limits, control_rate=40.0)
+    learner = nav._learner
+    model = learner.model()
+    best = learner._best
+    assert model.active and model.samples == learner._fitted_on > 0
+    assert model.dead_time == pytest.approx(0.17 + float(best[0]), abs=1e-12)
+    assert abs(model.dead_time - 0.17) <= 0.005
+    assert model.odometry_gain == pytest.approx(math.exp(float(best[5])), rel=1e-12)
+    assert 0.965 <= model.odometry_gain <= 0.975  # the odometry reads 3 % short
+    assert isinstance(model.speed_loop, FirstOrder)  # the loop apart from the gain: as told
+    assert model.speed_loop.tau_up == pytest.approx(0.15, rel=0.05)
+    assert model.speed_loop.tau_down == pytest.approx(0.10, rel=0.05)
+    assert model.score_learned == learner._score_learned < model.score_told == learner._score_told
+    assert model.confidence == pytest.approx(min(1.0, 1.0 / model.score_learned), rel=1e-12)
+    assert nav.status.learned == model
+    # Told the dead time 30 ms short (the esc car's own odometry): the total it shows.
+    late = car.with_changes(latency=Latency(0.085, 0.115), odometry=OdometryErrors())
+    nav = Navigation(limits, Latency(0.085, 0.085), 40.0, speed_loop=loop, adapt=True)
+    run_goals(nav, late, goals=[(5.0, 0.0)], limits=limits, control_rate=40.0)
+    assert nav._learner is not None and nav._learner.model().active
+    assert abs(nav._learner.model().dead_time - 0.2) <= 0.005
