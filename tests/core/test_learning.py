@@ -442,3 +442,27 @@ def test_the_learned_model_reports_what_was_fitted_and_how_well() -> None:
     run_goals(nav, late, goals=[(5.0, 0.0)], limits=limits, control_rate=40.0)
     assert nav._learner is not None and nav._learner.model().active
     assert abs(nav._learner.model().dead_time - 0.2) <= 0.005
+
+
+def test_a_loop_is_judged_by_how_far_it_missed_the_newest_horizons() -> None:
+    """`misses`: the mean squared miss of the newest horizons' speeds, in units of their
+    noise (what `_sync_model` asks mid-braking). The car's own loop misses by about the noise,
+    one that brakes three times slower by far more; only the newest `horizons` count."""
+    from f110nav import Latency
+    from f110nav.sim.closed_loop import run_goals
+
+    loop = FirstOrder(0.15, 0.10, 6.0)
+    car = exact_ut().with_changes(speed_loop=loop, latency=Latency(0.085, 0.085))
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    nav = Navigation(limits, Latency(0.085, 0.085), 40.0, speed_loop=loop, adapt=True)
+    run_goals(nav, car, goals=[(2.0, 0.0)], limits=limits, control_rate=40.0)
+    learner = nav._learner
+    assert learner is not None and len(learner._data) > 20
+    own = learner.misses(loop, horizons=20)
+    slow_brake = learner.misses(FirstOrder(0.15, 0.30, 6.0), horizons=20)
+    # the newest 20 are braking and rest: how the loop speeds up does not count there
+    speeds_up_faster = learner.misses(FirstOrder(0.05, 0.10, 6.0), horizons=20)
+    assert own <= 2.0 and slow_brake > learning._SURPRISE and speeds_up_faster <= 2.0
+    assert learner.misses(FirstOrder(0.15, 0.30, 6.0), horizons=1) != slow_brake  # its own horizons
+    empty = learning.CarLearner(loop, Latency(0.085, 0.085), 0.025, noise=learner.noise)
+    assert empty.misses(loop) == 0.0  # nothing seen: nothing missed
