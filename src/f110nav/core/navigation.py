@@ -224,11 +224,8 @@ class Navigation:
         self._unobserved: list[tuple[float, float, float]] = []
         self._last_effect: float | None = None  # when the last command sent takes effect [s] (told frame)
         self._offset = 0.0  # s: learned dead time beyond the told one, in use
-        doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
-        self._history = CommandHistory(horizon=1.0 + latency.total + doubt + self.odom_timeout)
-        # A jump is an offset no plausible motion explains: the car at full speed for the
-        # dead time it may have beyond the model, plus two periods.
-        self._jump_threshold = limits.max_speed * (doubt + self.period) + 0.05
+        horizon, self._jump_threshold = self._history_and_jump(limits, latency)
+        self._history = CommandHistory(horizon=horizon)
         self._estimator_config = estimator
         self._estimator = self._new_estimator()
         self._odom: _Odometry | None = None  # newest message used (accepted)
@@ -263,6 +260,15 @@ class Navigation:
         self._cycle_guard = False  # a limit cycle was seen: correct without feedback from rest
         self._playback = _Playback()  # commands of the open-loop move under way
         self._status = NavStatus(Phase.IDLE, "no goal", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0)
+
+    def _history_and_jump(self, limits: MotionLimits, latency: Latency) -> tuple[float, float]:
+        """(how much command history to keep [s], the odometry jump threshold [m]) for these
+        limits and this told latency, at the current period and odometry timeout.
+
+        A jump is an offset no plausible motion explains: the car at full speed for the dead
+        time it may have beyond the model, plus two periods."""
+        doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
+        return 1.0 + latency.total + doubt + self.odom_timeout, limits.max_speed * (doubt + self.period) + 0.05
 
     def _new_estimator(self, *, keep_clock: bool = False) -> ArcEstimator | None:
         """A fresh estimator for the model in use; `keep_clock`: with the stamp clock fitted so
@@ -348,13 +354,12 @@ class Navigation:
         self.tolerance, self.odom_timeout = float(tol), float(timeout)
         self.rearm_distance = max(self.rearm_distance, self.tolerance)
         self._calls.clear()  # the hold time is measured afresh from the new call pattern
-        doubt = LATENCY_DOUBT * latency.total + 2.0 * self.period
-        threshold = limits.max_speed * (doubt + self.period) + 0.05
+        horizon, threshold = self._history_and_jump(limits, latency)
         renew = told_changed or threshold != self._jump_threshold
         self._jump_threshold = threshold
         # The commands in flight act `shift` later (0 unless the actuation latency was re-told);
         # the history kept follows the new dead time, period and timeout.
-        self._history.retime(shift, horizon=1.0 + latency.total + doubt + self.odom_timeout)
+        self._history.retime(shift, horizon=horizon)
         if told_changed:
             self.latency, self.speed_loop, self._loop, self._offset = latency, loop, loop, 0.0
             if self._learner is not None:
