@@ -3,6 +3,7 @@ progress along it: the stop lands where the unchanged drive's does, within the l
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -19,15 +20,23 @@ RATE = 40.0
 
 
 class _ChangedAt:
-    """Navigation, reconfigured with `changes` at time `at` [s] of the drive."""
+    """Navigation, reconfigured with `changes` at time `at` [s] of the drive; `watch(nav)` is
+    called just before and just after the change (what it returns is kept in `seen`)."""
 
-    def __init__(self, nav: Navigation, at: float, changes: dict[str, Any]) -> None:
-        self.nav, self.at, self.changes = nav, at, changes
+    def __init__(
+        self, nav: Navigation, at: float, changes: dict[str, Any], watch: Callable[[Navigation], Any] | None = None
+    ) -> None:
+        self.nav, self.at, self.changes, self.watch = nav, at, changes, watch
         self.changed = False
+        self.seen: list[Any] = []
 
     def run(self, now: float) -> DriveCommand:
         if not self.changed and now >= self.at:
+            if self.watch is not None:
+                self.seen.append(self.watch(self.nav))
             self.nav.reconfigure(**self.changes)
+            if self.watch is not None:
+                self.seen.append(self.watch(self.nav))
             self.changed = True
         return self.nav.run(now)
 
@@ -160,30 +169,19 @@ def test_a_reconfigured_controller_holds_what_one_built_with_its_settings_holds(
     config = EstimatorConfig() if estimator else None
     build = {"limits": LIMITS, **_TOLD, "adapt": adapt, "estimator": config, "command_timeout": 0.5}
     nav = Navigation(**build)  # type: ignore[arg-type]
-    phases: list[str] = []
-    learned: list[dict[str, Any]] = []
-
-    class Watch(_ChangedAt):
-        def run(self, now: float) -> DriveCommand:
-            if not self.changed and now >= self.at:
-                phases.append(self.nav.status.phase.value)
-                learned.append(_held(self.nav))
-                self.nav.reconfigure(**self.changes)
-                learned.append(_held(self.nav))
-                self.changed = True
-            return self.nav.run(now)
-
-    controller = Watch(nav, 2.5, changes)  # the first goal took 1.3 s; the second ends near 3.6 s
+    # the first goal took 1.3 s; the second ends near 3.6 s
+    controller = _ChangedAt(nav, 2.5, changes, watch=lambda n: (n.status.phase.value, _held(n)))
     results = run_goals(controller, exact_ut(), goals=[(1.0, 0.0), (-1.5, 0.0)], limits=LIMITS, control_rate=40.0)
-    assert controller.changed and phases[0] in ("accelerate", "brake") and all(r.completed for r in results)
-    held, expected = learned[1], _held(Navigation(**{**build, **changes}))
+    (phase, before), (_, held) = controller.seen
+    assert phase in ("accelerate", "brake") and all(r.completed for r in results)
+    expected = _held(Navigation(**{**build, **changes}))
     if "latency" not in changes and "speed_loop" not in changes:  # what was in use stays
         for name in ("loop in use", "offset"):
-            expected[name] = learned[0][name]
-        expected["plan"] = StepPlan.build(expected["limits"], learned[0]["loop in use"], expected["period"])
-        expected["learner"] = learned[0]["learner"]  # kept as it was: the car did not change
+            expected[name] = before[name]
+        expected["plan"] = StepPlan.build(expected["limits"], before["loop in use"], expected["period"])
+        expected["learner"] = before["learner"]  # kept as it was: the car did not change
         if estimator:
-            expected["estimator"] = (config, learned[0]["loop in use"], expected["estimator"][2])
+            expected["estimator"] = (config, before["loop in use"], expected["estimator"][2])
     assert held == expected, {k: (held[k], expected[k]) for k in held if held[k] != expected[k]}
 
 
@@ -192,20 +190,11 @@ def test_a_retold_actuation_latency_moves_the_commands_in_flight_by_the_change()
     the controller knows of when they act did), and the drive still stops on the goal."""
     car = exact_ut().with_changes(latency=Latency(0.0, 0.06))
     nav = Navigation(LIMITS, Latency(0.0, 0.03), RATE, speed_loop=car.controller_speed_loop(), adapt=False)
-    effects: list[list[float]] = []
-
-    class Watch(_ChangedAt):
-        def run(self, now: float) -> DriveCommand:
-            if not self.changed and now >= self.at:
-                effects.append([c.effect_time for c in self.nav._history._sent])
-                self.nav.reconfigure(**self.changes)
-                effects.append([c.effect_time for c in self.nav._history._sent])
-                self.changed = True
-            return self.nav.run(now)
-
-    watched = Watch(nav, 0.8, {"latency": Latency(0.0, 0.06)})
+    watched = _ChangedAt(
+        nav, 0.8, {"latency": Latency(0.0, 0.06)}, watch=lambda n: [c.effect_time for c in n._history._sent]
+    )
     result = run_drive(watched, car, distance=3.0, limits=LIMITS, control_rate=RATE)
-    before, after = effects
+    before, after = watched.seen
     assert len(before) > 5 and np.allclose(np.subtract(after, before), 0.03, atol=1e-12)
     assert nav.latency == Latency(0.0, 0.06)
     assert result.completed and abs(result.final_error_m) <= 1e-3
