@@ -466,3 +466,88 @@ def test_a_loop_is_judged_by_how_far_it_missed_the_newest_horizons() -> None:
     assert learner.misses(FirstOrder(0.15, 0.30, 6.0), horizons=1) != slow_brake  # its own horizons
     empty = learning.CarLearner(loop, Latency(0.085, 0.085), 0.025, noise=learner.noise)
     assert empty.misses(loop) == 0.0  # nothing seen: nothing missed
+
+
+def _feed(learner: learning.CarLearner, car: FirstOrder, dead_time: float, told_dead_time: float) -> None:
+    """An open-loop manoeuvre at 40 Hz on a car whose loop is `car` and whose commands take
+    effect `dead_time` [s] after they are sent (exact odometry, stamped at measurement): the
+    learner gets each command as the told dead time has it, and the car's true position and
+    speed at each odometry time."""
+    period = 0.025
+    levels = [(0.3, 0.0), (1.0, 1.5), (1.6, 0.6), (2.6, 2.0), (3.4, 0.0), (4.0, -0.8), (5.0, 0.0)]
+    sent = [next(u for end, u in levels if k * period < end) for k in range(round(5.0 / period))]
+    events = sorted(
+        [(k * period + dead_time, 0, u) for k, u in enumerate(sent)]
+        + [(j * period + 0.0113, 1, 0.0) for j in range(round(5.0 / period))]
+    )
+    t, v, s, u = 0.0, 0.0, 0.0, 0.0
+    for k, command in enumerate(sent):
+        learner.command(k * period + told_dead_time, command)
+    for when, kind, value in events:
+        v, ds = car.propagate(v, u, when - t)
+        t, s = when, s + ds
+        if kind == 0:
+            u = value
+        else:
+            learner.observe(t, s, v)
+
+
+def _fit(learner: learning.CarLearner, *, full: bool) -> None:
+    for _ in range(200):
+        if learner.step(full=full):
+            return
+    raise AssertionError("the fit never finished")
+
+
+def test_a_full_fit_finds_the_car_it_was_not_told() -> None:
+    """What a fit finds, apart from any drive: told a loop 25 % quicker and a dead time 20 ms
+    short, the full fit at rest recovers the car's dead time to a millisecond and its speeding
+    up, braking and saturation to a few percent, and explains the data far better than the told
+    model. A quick fit (the dead time and the loop's constants only, on the newest 32 horizons:
+    the last braking) finds the dead time and the braking constant those horizons show."""
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    car = FirstOrder(0.20, 0.12, 6.0, max_command=8.0)
+    told = FirstOrder(0.15, 0.09, 6.0, max_command=8.0)
+    noise = OdometryNoise(0.001, 0.01, 0.001)
+    learner = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=noise)
+    _feed(learner, car, dead_time=0.10, told_dead_time=0.08)
+    assert len(learner._data) > 2 * learning._FIT_HORIZONS // 3
+    _fit(learner, full=True)
+    model = learner.model()
+    assert learner.active and model.active
+    assert model.dead_time == pytest.approx(0.10, abs=0.001)
+    fitted = model.speed_loop
+    assert isinstance(fitted, FirstOrder) and model.odometry_gain == 1.0
+    assert fitted.tau_up == pytest.approx(0.20, rel=0.03)
+    assert fitted.tau_down == pytest.approx(0.12, rel=0.05)
+    assert fitted.saturation == pytest.approx(6.0, rel=0.05)
+    assert fitted.rest_gain == 1.0
+    assert model.score_learned < 0.01 * model.score_told
+    assert model.score_told > learning._TOLD_OFF
+
+    quick = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=noise)
+    _feed(quick, car, dead_time=0.10, told_dead_time=0.08)
+    _fit(quick, full=False)
+    got = quick.model()
+    assert got.active and got.samples == learning._QUICK_HORIZONS
+    assert isinstance(got.speed_loop, FirstOrder)
+    assert got.dead_time == pytest.approx(0.10, abs=0.002)
+    assert got.speed_loop.tau_down == pytest.approx(0.12, rel=0.03)
+    assert got.score_learned < 0.01 * got.score_told
+
+
+def test_a_car_told_exactly_keeps_its_told_model() -> None:
+    """The same manoeuvre on the car it was told: the told model explains it to the last
+    digits, so no fit replaces it, quick or full, and nothing is learned."""
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    car = FirstOrder(0.20, 0.12, 6.0, max_command=8.0)
+    for full in (True, False):
+        learner = learning.CarLearner(car, Latency(0.0, 0.1), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+        _feed(learner, car, dead_time=0.10, told_dead_time=0.10)
+        _fit(learner, full=full)
+        assert not learner.active and learner.offset == 0.0 and learner.loop() is car
+        assert learner.model().score_told < 1e-6
