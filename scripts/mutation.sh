@@ -8,6 +8,10 @@
 #                                                    # only these tests (a lower bound on the kill
 #                                                    # rate, far quicker for functions every test runs)
 #   MUTATION_SURVIVORS=DIR scripts/mutation.sh FILE  # also write each survivor's diff to DIR/<mutant>.diff
+#   MUTATION_ONLY='*_search__mutmut_*' scripts/mutation.sh FILE
+#                                                    # only the mutants whose names match (fnmatch; a
+#                                                    # class method's name is Class + U+01C1 + method);
+#                                                    # the table then counts those alone
 #
 # mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
 # its own (.venv-mutation) where f110nav itself is not installed, on a copy of the committed
@@ -43,8 +47,15 @@ source_paths = ["$file"]
 pytest_add_cli_args_test_selection = [$SELECTION]
 also_copy = ["src/", "tests/"]
 TOML
-  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" >/dev/null 2>&1 || true)
-  counts=$(cd "$WORK/tree" && "$VENV/bin/mutmut" results --all true 2>/dev/null | awk -F': ' '{print $NF}' | sort | uniq -c)
+  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" ${MUTATION_ONLY:+"$MUTATION_ONLY"} >/dev/null 2>&1 || true)
+  only() {  # the results lines of the mutants MUTATION_ONLY selects (all without it)
+    python3 -c 'import fnmatch, sys
+pattern = sys.argv[1] or "*"
+for line in sys.stdin:
+    if fnmatch.fnmatch(line.split(":")[0].strip(), pattern):
+        sys.stdout.write(line)' "${MUTATION_ONLY:-}"
+  }
+  counts=$(cd "$WORK/tree" && "$VENV/bin/mutmut" results --all true 2>/dev/null | only | awk -F': ' '{print $NF}' | sort | uniq -c)
   get() { echo "$counts" | awk -v k="$1" '$2 == k {print $1}' | head -1; }
   killed=$(get killed); survived=$(get survived); untested=$(get "no"); timeout=$(get timeout)
   killed=${killed:-0}; survived=${survived:-0}; untested=${untested:-0}; timeout=${timeout:-0}
@@ -54,7 +65,7 @@ TOML
   echo "| ${file#src/f110nav/} | $total | $killed | $survived | $untested | $timeout | $share |"
   if [ -n "${MUTATION_SURVIVORS:-}" ]; then
     mkdir -p "$MUTATION_SURVIVORS"
-    (cd "$WORK/tree" && "$VENV/bin/mutmut" results 2>/dev/null | awk -F': ' '$NF == "survived" {print $1}' | sed 's/^ *//' |
+    (cd "$WORK/tree" && "$VENV/bin/mutmut" results 2>/dev/null | only | awk -F': ' '$NF == "survived" {print $1}' | sed 's/^ *//' |
       while read -r name; do "$VENV/bin/mutmut" show "$name" > "$MUTATION_SURVIVORS/$name.diff" 2>&1; done)
   fi
 done
