@@ -72,8 +72,8 @@ class HeldLearner:
     def loop(self) -> SpeedLoop:
         return self._loop
 
-    def lead_loop(self, *, known: bool) -> SpeedLoop:
-        return self._loop
+    def lead_loop(self, in_use: SpeedLoop, *, known: bool, current: bool) -> SpeedLoop:
+        return in_use
 
     def misses(self, loop: object) -> float:
         return 0.0

@@ -3,6 +3,7 @@ a slice is a bounded share of the work (a whole batch took 25-50 ms per call at 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -468,21 +469,23 @@ def test_a_loop_is_judged_by_how_far_it_missed_the_newest_horizons() -> None:
     assert empty.misses(loop) == 0.0  # nothing seen: nothing missed
 
 
-def _feed(learner: learning.CarLearner, car: FirstOrder, dead_time: float, told_dead_time: float) -> None:
-    """An open-loop manoeuvre at 40 Hz on a car whose loop is `car` and whose commands take
-    effect `dead_time` [s] after they are sent (exact odometry, stamped at measurement): the
-    learner gets each command as the told dead time has it, and the car's true position and
-    speed at each odometry time."""
+def _feed(
+    learner: learning.CarLearner, car: FirstOrder, dead_time: float, told_dead_time: float, start: float = 0.0
+) -> None:
+    """An open-loop manoeuvre at 40 Hz from `start` [s] (5 s long, at rest at its end) on a car
+    whose loop is `car` and whose commands take effect `dead_time` [s] after they are sent
+    (exact odometry, stamped at measurement): the learner gets each command as the told dead
+    time has it, and the car's true position and speed at each odometry time."""
     period = 0.025
     levels = [(0.3, 0.0), (1.0, 1.5), (1.6, 0.6), (2.6, 2.0), (3.4, 0.0), (4.0, -0.8), (5.0, 0.0)]
     sent = [next(u for end, u in levels if k * period < end) for k in range(round(5.0 / period))]
     events = sorted(
-        [(k * period + dead_time, 0, u) for k, u in enumerate(sent)]
-        + [(j * period + 0.0113, 1, 0.0) for j in range(round(5.0 / period))]
+        [(start + k * period + dead_time, 0, u) for k, u in enumerate(sent)]
+        + [(start + j * period + 0.0113, 1, 0.0) for j in range(round(5.0 / period))]
     )
-    t, v, s, u = 0.0, 0.0, 0.0, 0.0
+    t, v, s, u = start, 0.0, 0.0, 0.0
     for k, command in enumerate(sent):
-        learner.command(k * period + told_dead_time, command)
+        learner.command(start + k * period + told_dead_time, command)
     for when, kind, value in events:
         v, ds = car.propagate(v, u, when - t)
         t, s = when, s + ds
@@ -492,9 +495,9 @@ def _feed(learner: learning.CarLearner, car: FirstOrder, dead_time: float, told_
             learner.observe(t, s, v)
 
 
-def _fit(learner: learning.CarLearner, *, full: bool) -> None:
-    for _ in range(200):
-        if learner.step(full=full):
+def _fit(learner: learning.CarLearner, *, full: bool, interval: float | None = None) -> None:
+    for _ in range(20000):
+        if learner.step(full=full, interval=interval):
             return
     raise AssertionError("the fit never finished")
 
@@ -551,3 +554,109 @@ def test_a_car_told_exactly_keeps_its_told_model() -> None:
         _fit(learner, full=full)
         assert not learner.active and learner.offset == 0.0 and learner.loop() is car
         assert learner.model().score_told < 1e-6
+
+
+def test_a_fit_sliced_for_fast_calls_finds_what_the_whole_fit_finds() -> None:
+    """Called at 1 kHz (`interval`), a fit runs in slices a thousandth of the work each; what
+    it finds is the fit run whole, to the last bit, and a learned model in use competes in it
+    (scored in slices too)."""
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    car = FirstOrder(0.20, 0.12, 6.0, max_command=8.0)
+    told = FirstOrder(0.15, 0.09, 6.0, max_command=8.0)
+    fits = []
+    for interval in (None, 0.001):
+        learner = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+        _feed(learner, car, dead_time=0.10, told_dead_time=0.08)
+        _fit(learner, full=True, interval=interval)
+        _feed(learner, car, dead_time=0.10, told_dead_time=0.08, start=5.0)  # more of the same car
+        _fit(learner, full=True, interval=interval)
+        fits.append((learner._best.copy(), learner._score_told, learner._score_learned, learner.active))
+    (whole, *scores), (sliced, *sliced_scores) = fits
+    assert np.array_equal(whole, sliced) and scores == sliced_scores
+    assert scores[2] and scores[1] < 0.01 * scores[0]
+
+
+def test_a_learned_model_gives_way_when_the_told_one_explains_the_newest_data() -> None:
+    """Fitted to a car 25 % slower with a 20 ms longer dead time, the learner uses what it
+    learned; then the car drives as it was told (a loop retuned, a wrong first impression):
+    once the data window holds only that, the told model explains it clearly better, and the
+    learner goes back to it, its dead time and loop as told."""
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    told = FirstOrder(0.15, 0.09, 6.0, max_command=8.0)
+    learner = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+    _feed(learner, FirstOrder(0.20, 0.12, 6.0, max_command=8.0), dead_time=0.10, told_dead_time=0.08)
+    _fit(learner, full=True)
+    assert learner.active and learner.offset == pytest.approx(0.02, abs=0.001)
+    for k in range(1, 4):  # 3 manoeuvres of the told car push the other out of the fit's window
+        _feed(learner, told, dead_time=0.08, told_dead_time=0.08, start=5.0 * k)
+    _fit(learner, full=True)
+    assert not learner.active
+    assert learner.offset == 0.0 and learner.loop() is told
+    assert learner.model().score_told < 1e-3
+
+
+def test_the_cruise_reads_the_odometry_gain() -> None:
+    """`_cruise_gain`: steady horizons' distance over what the command in effect covers (the
+    median), at the learned dead time; none from fewer than 6 horizons, nor under commands
+    below 0.2 m/s; within the gain's bounds."""
+    commands = np.array([[0.0, 0.0], [1.0, 2.0], [3.0, 0.1]])
+    span = 0.2
+
+    def rows(gain: float, starts: Any) -> Any:
+        return np.array([[t0, 2.0 * gain, t0 + span, 0.0, gain * 2.0 * span, 2.0 * gain, 0.0, 0.0] for t0 in starts])
+
+    steady = rows(0.97, np.linspace(1.2, 2.6, 7))
+    steady[0, 4] *= 1.5  # one horizon off (a bump): the median holds
+    assert learning._cruise_gain(steady, commands, 0.0) == pytest.approx(0.97, rel=1e-12)
+    assert learning._cruise_gain(steady[:5], commands, 0.0) is None  # too few
+    # at a dead time 0.5 s longer, the first two horizons' command in effect is still 0
+    assert learning._cruise_gain(steady, commands, 0.5) is None
+    assert learning._cruise_gain(rows(0.97, np.linspace(3.2, 4.0, 7)), commands, 0.0) is None  # 0.1 m/s
+    assert learning._cruise_gain(rows(0.5, np.linspace(1.2, 2.6, 7)), commands, 0.0) == pytest.approx(0.8)
+    assert learning._cruise_gain(rows(2.0, np.linspace(1.2, 2.6, 7)), commands, 0.0) == pytest.approx(1.25)
+
+
+def test_a_speeding_up_command_leads_through_the_model_in_use() -> None:
+    """The lead is the model the controller plans with, not a newer fit it has not adopted:
+    fully while that model is the learner's own and confirmed, or the told one and its score
+    confirms it; else as a loop a third as slow. On the UT car whose odometry reads 3 % short
+    (5 m at 3 m/s, 20 Hz, there and back), the fit at rest learned the gain while the second
+    goal still drove on the told rate limit, and a lead through the fit asked 3.09 m/s."""
+    from f110nav import Latency, RateLimited
+    from f110nav.core.estimator import EstimatorConfig
+    from f110nav.core.odometry_noise import OdometryNoise
+    from f110nav.sim import load_car
+    from f110nav.sim.closed_loop import run_goals
+
+    told = FirstOrder(0.15, 0.09, 6.0, max_command=8.0)
+    learner = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+    _feed(learner, FirstOrder(0.20, 0.12, 6.0, max_command=8.0), dead_time=0.10, told_dead_time=0.08)
+    _fit(learner, full=True)
+    _feed(learner, FirstOrder(0.20, 0.12, 6.0, max_command=8.0), dead_time=0.10, told_dead_time=0.08, start=5.0)
+    _fit(learner, full=True)
+    assert learner.active and learner.confirmed
+    held = learner.loop()
+    third = learner._slower_lead(told)
+    assert learner.lead_loop(held, known=False, current=True) is held
+    assert learner.lead_loop(told, known=False, current=False) == third  # the told model: off by 30x its noise
+    assert learner.lead_loop(told, known=True, current=False) is told
+    older = FirstOrder(0.3, 0.2, 6.0, max_command=8.0)
+    assert learner.lead_loop(older, known=False, current=False) == learner._slower_lead(older)
+    exact = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+    _feed(exact, told, dead_time=0.08, told_dead_time=0.08)
+    _fit(exact, full=True)
+    assert not exact.active and exact.lead_loop(told, known=False, current=False) is told  # confirmed by its score
+
+    car = load_car("ut-automata")
+    car = car.with_changes(odometry=replace(car.odometry, scale_error=-0.03))
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    nav = Navigation(
+        limits, Latency(), 20.0, speed_loop=RateLimited(9.0).with_max_command(8.0), estimator=EstimatorConfig()
+    )
+    results = run_goals(nav, car, goals=[(5.0, 0.0), (-5.0, 0.0)], limits=limits, control_rate=20.0, seed=79260)
+    for result in results:
+        assert result.completed and result.max_speed_mps <= 3.0 * 1.001

@@ -74,6 +74,8 @@ _WINDOW = 240
 _FIT_HORIZONS = 80
 _QUICK_HORIZONS = 32
 _MIN_HORIZONS = 6
+#: Cruise horizons kept for the full fit (what shows the odometry's gain).
+_CRUISE = 40
 #: The learner's own record of the car at fast control rates: commands taking effect within this
 #: [s] of the last one recorded are merged into it (their mean: what a lagging loop integrates;
 #: the UT car's simulator acts on 5 ms ticks anyway), and horizons end at least this far
@@ -194,6 +196,7 @@ class CarLearner:
         # its ends' time errors add to its speed change [m^2/s^2] and its distance [m^2].
         self._data: deque[tuple[float, float, float, float, float, float, float, float]] = deque(maxlen=_WINDOW)
         self._new = 0  # informative horizons since the last fit started
+        self._cruise: deque[tuple[float, float, float, float, float, float, float, float]] = deque(maxlen=_CRUISE)
         self._fit: Iterator[None] | None = None
         self._fit_cadence = period  # [s] how often step() was called when the fit in progress began
         self._best = self._told.copy()  # parameters of the last completed fit
@@ -237,22 +240,28 @@ class CarLearner:
             self._loop_cache = (key, self._as_loop(self._best))
         return self._loop_cache[1]
 
-    def lead_loop(self, *, known: bool) -> SpeedLoop:
-        """The loop to turn a target speed into a command with, while speeding up.
+    def lead_loop(self, in_use: SpeedLoop, *, known: bool, current: bool) -> SpeedLoop:
+        """The loop to turn a target speed into a command with, while speeding up, for a
+        controller planning with `in_use` (the model it adopted: the commands lead through it,
+        not through a newer fit it has not adopted, which asked a car whose odometry reads 3 %
+        short for 3 % past the speed limit while the plan was still the told one's).
 
         A command that leads the speed (asks for more than the target, so a lagging loop gets
         there in one period) pushes a car faster than the model past the limits. Until a fit
         explains the car to near its noise, the command leads as little as for a loop a third
-        as slow as the model; then fully. `known`: the told model is certain (identified).
+        as slow as the model; then fully. `known`: the told model is certain (identified);
+        `current`: `in_use` is the model this learner holds now (to within what a controller
+        does not switch for). The told model, in use while a fit is not adopted, is confirmed
+        by its own score; an older fit, by nothing.
         """
-        base = self.loop()
-        if known or self.confirmed:
-            return base
+        told_confirmed = self._score_told <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
+        if known or (self.confirmed if current else in_use is self.told_loop and told_confirmed):
+            return in_use
         cached = self._lead_cache
-        if cached is not None and cached[0] is base:
+        if cached is not None and cached[0] is in_use:
             return cached[1]
-        lead = self._slower_lead(base)
-        self._lead_cache = (base, lead)
+        lead = self._slower_lead(in_use)
+        self._lead_cache = (in_use, lead)
         return lead
 
     def _slower_lead(self, base: SpeedLoop) -> SpeedLoop:
@@ -337,13 +346,21 @@ class CarLearner:
             # jump made a loop of 1.5 ms "explain" 2e4 x the noise, and the drive never ended.
             self._recent = deque([recent[-1]])
             return
-        if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
-            return
         # Each end is read off by the motion during its time error (the odometry's own accelerations).
         q1 = recent[-1][3]
         var_dv = q0 * _accel(recent[0], recent[1]) ** 2 + q1 * _accel(recent[-2], recent[-1]) ** 2
         var_ds = q0 * v0**2 + q1 * speed**2
-        self._data.append((t0, v0, time, speed - v0, position - s0, speed, var_dv, var_ds))
+        row = (t0, v0, time, speed - v0, position - s0, speed, var_dv, var_ds)
+        if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
+            # A steady cruise says nothing of the loop's lag, but its distance shows the
+            # odometry's gain (3 % of 3 m/s over a horizon: millimetres): one horizon in
+            # each, for the full fit only (a quick fit cannot move the gain, and explained
+            # the cruise of a car whose odometry reads 3 % short by a loop of 0.44 s).
+            cruise = abs(v0) >= 0.2 and abs(speed - v0) <= 0.02 * abs(speed) + 0.005
+            if cruise and (not self._cruise or t0 >= self._cruise[-1][2]):
+                self._cruise.append(row)
+            return
+        self._data.append(row)
         self._new += 1
         # A horizon the model in use misses by far (braking far weaker than it thinks, say)
         # calls for a refit now, not after the usual count.
@@ -429,6 +446,9 @@ class CarLearner:
     # -- the fit ----------------------------------------------------------------------------------
     def _search(self, *, full: bool, cadence: float) -> Iterator[None]:
         data = np.array(self._data)[-(_FIT_HORIZONS if full else _QUICK_HORIZONS) :]
+        if full and self._cruise:  # the cruises of the same stretch of driving
+            cruise = np.array(self._cruise)
+            data = np.concatenate([data, cruise[cruise[:, 0] >= data[0, 0]]])
         commands = np.array(self._commands)
         noise_v = 2.0 * self.noise.speed_var(0.0) + 2.0 * (self.noise.speed_noise * data[:, 5]) ** 2
         noise_s = np.full(len(data), 2.0 * self.noise.position_var)
@@ -453,6 +473,14 @@ class CarLearner:
         # rate limit or an ideal loop): a family member must beat the model itself.
         told_cost = yield from problem.sliced_exact_cost(self.told_loop, units)
         centre = self._best if self._fitted_on else self._told
+        in_use = centre
+        # The odometry's gain shows only where the speed holds still (at cruise): an
+        # acceleration is explained as well by a slower loop read a little high.
+        steady = (np.abs(data[:, 3]) <= 0.02 * np.abs(data[:, 5]) + 0.005) & (np.abs(data[:, 5]) >= 0.2)
+        gain = _cruise_gain(data[steady], commands, float(centre[0])) if full else None
+        if gain is not None:  # the grid searches around the gain the cruise reads (a fit's steps reach 2.7 %)
+            centre = centre.copy()
+            centre[5] = math.log(gain)
         offsets = np.linspace(self._lower[0], self._upper[0], 21 if full else 11)
         grid = []
         for offset in offsets:
@@ -470,7 +498,7 @@ class CarLearner:
                 p[0] = offset
                 p[2] += math.log(ratio)
                 grid.append(p)
-        grid.append(centre.copy())  # what is in use competes too: a fit never makes it worse
+        grid.append(in_use.copy())  # what is in use competes too: a fit never makes it worse
         candidates = self._bound(np.array(grid), pin)
         costs = np.empty(len(candidates))
         for i in range(0, len(candidates), batch):
@@ -482,10 +510,7 @@ class CarLearner:
         # speed only: both constants and the rate together).
         steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.5, 0.3, 0.7, 0.02])
         moves = [k for k in (range(_N) if full else (0, 1, 2, 3)) if k != 2 or pin is None]
-        # The odometry's gain shows only where the speed holds still (at cruise): an
-        # acceleration is explained as well by a slower loop read a little high.
-        steady = np.abs(data[:, 3]) <= 0.02 * np.abs(data[:, 5]) + 0.005
-        if int(np.count_nonzero(steady & (np.abs(data[:, 5]) >= 0.2))) < _MIN_HORIZONS and 5 in moves:
+        if int(np.count_nonzero(steady)) < _MIN_HORIZONS and 5 in moves:
             moves.remove(5)
         for _ in range(4 if full else 3):
             trial = []
@@ -592,6 +617,21 @@ class CarLearner:
         else:
             loop = FirstOrder(tau_up, tau_down, sat, max_command=self._max_command, rest_gain=rest)
         return loop if gain == 1.0 else Scaled(loop, gain)
+
+
+def _cruise_gain(steady: Array, commands: Array, offset: float) -> float | None:
+    """The odometry's gain that steady horizons (rows as in `_Problem`) read: their distance
+    over what the command in effect would cover (the median), within the gain's bounds; None
+    with fewer than _MIN_HORIZONS of them under a command of 0.2 m/s or more."""
+    if len(steady) < _MIN_HORIZONS or not len(commands):
+        return None
+    index = np.searchsorted(commands[:, 0], steady[:, 0] - offset, side="right") - 1
+    u = np.where(index >= 0, commands[np.clip(index, 0, len(commands) - 1), 1], 0.0)
+    ok = np.abs(u) >= 0.2
+    if int(np.count_nonzero(ok)) < _MIN_HORIZONS:
+        return None
+    ratio = steady[ok, 4] / (u[ok] * (steady[ok, 2] - steady[ok, 0]))
+    return float(np.clip(np.median(ratio), math.exp(_GAIN[0]), math.exp(_GAIN[1])))
 
 
 def _agree(a: Array, b: Array) -> bool:

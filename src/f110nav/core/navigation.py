@@ -692,9 +692,14 @@ class Navigation:
         return learner is not None and learner.active and not self.model_known and not learner.confirmed
 
     def _lead_loop(self) -> SpeedLoop:
-        if self._learner is None:
+        """The loop that leads a speeding-up command: the model in use, fully once the learner
+        confirms it (see `CarLearner.lead_loop`)."""
+        learner = self._learner
+        if learner is None:
             return self._loop
-        return self._learner.lead_loop(known=self.model_known)
+        held = learner.loop()
+        current = held is self._loop or (abs(learner.offset - self._offset) <= 1e-4 and _close_loops(held, self._loop))
+        return learner.lead_loop(self._loop, known=self.model_known, current=current)
 
     def _settled(self, speed: float) -> bool:
         """Nothing left to move the car: the model rolls it no further than 1 % of tolerance."""
