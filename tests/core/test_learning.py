@@ -572,7 +572,9 @@ def test_a_fit_sliced_for_fast_calls_finds_what_the_whole_fit_finds() -> None:
         _fit(learner, full=True, interval=interval)
         _feed(learner, car, dead_time=0.10, told_dead_time=0.08, start=5.0)  # more of the same car
         _fit(learner, full=True, interval=interval)
+        # the second fit found nothing better than the model in use: that settles it
         fits.append((learner._best.copy(), learner._score_told, learner._score_learned, learner.active))
+        assert learner._settled is True and learner.confirmed
     (whole, *scores), (sliced, *sliced_scores) = fits
     assert np.array_equal(whole, sliced) and scores == sliced_scores
     assert scores[2] and scores[1] < 0.01 * scores[0]
