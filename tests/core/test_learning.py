@@ -469,15 +469,25 @@ def test_a_loop_is_judged_by_how_far_it_missed_the_newest_horizons() -> None:
     assert empty.misses(loop) == 0.0  # nothing seen: nothing missed
 
 
+_MANOEUVRE = ((0.3, 0.0), (1.0, 1.5), (1.6, 0.6), (2.6, 2.0), (3.4, 0.0), (4.0, -0.8), (5.0, 0.0))
+
+
 def _feed(
-    learner: learning.CarLearner, car: FirstOrder, dead_time: float, told_dead_time: float, start: float = 0.0
+    learner: learning.CarLearner,
+    car: FirstOrder,
+    dead_time: float,
+    told_dead_time: float,
+    start: float = 0.0,
+    *,
+    levels: tuple[tuple[float, float], ...] = _MANOEUVRE,
+    gain: float = 1.0,
 ) -> None:
-    """An open-loop manoeuvre at 40 Hz from `start` [s] (5 s long, at rest at its end) on a car
-    whose loop is `car` and whose commands take effect `dead_time` [s] after they are sent
-    (exact odometry, stamped at measurement): the learner gets each command as the told dead
-    time has it, and the car's true position and speed at each odometry time."""
+    """An open-loop manoeuvre at 40 Hz from `start` [s] (5 s long, at rest at its end; `levels`:
+    (until [s], command [m/s])) on a car whose loop is `car` and whose commands take effect
+    `dead_time` [s] after they are sent (odometry stamped at measurement, reading `gain` x the
+    truth): the learner gets each command as the told dead time has it, and the odometry's
+    position and speed at each odometry time."""
     period = 0.025
-    levels = [(0.3, 0.0), (1.0, 1.5), (1.6, 0.6), (2.6, 2.0), (3.4, 0.0), (4.0, -0.8), (5.0, 0.0)]
     sent = [next(u for end, u in levels if k * period < end) for k in range(round(5.0 / period))]
     events = sorted(
         [(start + k * period + dead_time, 0, u) for k, u in enumerate(sent)]
@@ -492,7 +502,7 @@ def _feed(
         if kind == 0:
             u = value
         else:
-            learner.observe(t, s, v)
+            learner.observe(t, gain * s, gain * v)
 
 
 def _fit(learner: learning.CarLearner, *, full: bool, interval: float | None = None) -> None:
@@ -549,7 +559,7 @@ def test_a_car_told_exactly_keeps_its_told_model() -> None:
 
     car = FirstOrder(0.20, 0.12, 6.0, max_command=8.0)
     for full in (True, False):
-        learner = learning.CarLearner(car, Latency(0.0, 0.1), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+        learner = learning.CarLearner(car, Latency(0.0, 0.1), 0.025, noise=OdometryNoise(0.0002, 0.01, 0.001))
         _feed(learner, car, dead_time=0.10, told_dead_time=0.10)
         _fit(learner, full=full)
         assert not learner.active and learner.offset == 0.0 and learner.loop() is car
@@ -662,3 +672,32 @@ def test_a_speeding_up_command_leads_through_the_model_in_use() -> None:
     results = run_goals(nav, car, goals=[(5.0, 0.0), (-5.0, 0.0)], limits=limits, control_rate=20.0, seed=79260)
     for result in results:
         assert result.completed and result.max_speed_mps <= 3.0 * 1.001
+
+
+def test_one_full_fit_reads_the_odometry_gain_off_a_cruise() -> None:
+    """A cruise shows the odometry's gain (its distance against the command's), which nothing
+    else separates from a slower loop: one full fit, after a 2 s cruise of a car told exactly
+    but for odometry reading 3 % short, finds the gain (its refinement alone reaches 2.7 %)
+    and the told loop and dead time. Without the cruise the gain stays 1."""
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+    from f110nav.core.speed_loop import Scaled
+
+    car = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    cruise = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
+    learner = learning.CarLearner(car, Latency(0.0, 0.1), 0.025, noise=OdometryNoise(0.0002, 0.01, 0.001))
+    _feed(learner, car, dead_time=0.1, told_dead_time=0.1, levels=cruise, gain=0.97)
+    assert len(learner._cruise) >= learning._MIN_HORIZONS
+    _fit(learner, full=True)
+    model = learner.model()
+    assert model.active and model.odometry_gain == pytest.approx(0.97, abs=0.002)
+    assert model.dead_time == pytest.approx(0.1, abs=0.002)
+    assert isinstance(model.speed_loop, FirstOrder)
+    assert model.speed_loop.tau_up == pytest.approx(0.15, rel=0.03)
+    assert isinstance(learner.loop(), Scaled)
+
+    short = ((0.3, 0.0), (0.8, 1.5), (1.4, 0.0), (2.0, -0.8), (5.0, 0.0))  # no cruise
+    learner = learning.CarLearner(car, Latency(0.0, 0.1), 0.025, noise=OdometryNoise(0.0002, 0.01, 0.001))
+    _feed(learner, car, dead_time=0.1, told_dead_time=0.1, levels=short, gain=0.97)
+    _fit(learner, full=True)
+    assert learner.model().odometry_gain == 1.0
