@@ -471,3 +471,40 @@ def test_a_new_controller_reports_no_goal_then_no_odometry() -> None:
     assert numbers == [0.0] * 8 and status.learned is None and not nav.done
     assert nav.run(0.0) == DriveCommand(0.0, 0.0)
     assert (nav.status.phase, nav.status.reason) == (Phase.NO_ODOMETRY, "no odometry received yet")
+
+
+@pytest.mark.parametrize("estimator", [True, False])
+def test_one_wrong_stamp_is_outvoted_by_the_messages_in_order_after_it(
+    estimator: bool, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A stamp ahead of the stream (within max_stamp_lead, so taken) makes every correct message
+    after it out of order. Three refused in a row that are in order among themselves outvote
+    it: the third is taken, and the stream with it; the estimator starts afresh, and the rest
+    window with it. A refused message out of order among the refused (a duplicate) starts the
+    count again, and so does a message taken on its own merits."""
+    nav = ut_nav(max_stamp_lead=1.0) if estimator else ut_nav(max_stamp_lead=1.0, estimator=None)
+
+    def odom(stamp: float) -> bool:
+        return nav.update_odometry(**ODOM, stamp=stamp, received=stamp)
+
+    assert all(odom(0.025 * k) for k in range(10))
+    assert nav.update_odometry(**ODOM, stamp=1.15, received=0.25)  # 0.9 s ahead: taken
+    first = nav._estimator
+    assert [odom(0.275), odom(0.3)] == [False, False]
+    assert not odom(0.3)  # a duplicate among the refused: the count starts again, from it
+    assert not odom(0.325)
+    assert nav._last_stamp == 1.15 and nav._estimator is first
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        assert odom(0.35)  # the third in order: the wrong stamp is outvoted
+    assert "odometry stamp 1.150000 s was wrong: 3 later messages are in order before it" in caplog.text
+    assert nav._last_stamp == 0.35
+    assert (nav._estimator is None) if not estimator else (nav._estimator is not first)
+    assert nav._rest.samples == 1  # the window starts again with the message taken
+    assert odom(0.375) and not odom(0.36)  # then in order as usual
+
+    # A message taken on its own merits clears the refused ones: three more are needed.
+    assert nav.update_odometry(**ODOM, stamp=2.0, received=1.5)
+    assert [odom(1.5), odom(1.525)] == [False, False]
+    assert nav.update_odometry(**ODOM, stamp=2.01, received=1.53)
+    assert [odom(1.55), odom(1.575)] == [False, False]
+    assert odom(1.6)
