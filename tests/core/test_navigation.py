@@ -508,3 +508,36 @@ def test_one_wrong_stamp_is_outvoted_by_the_messages_in_order_after_it(
     assert nav.update_odometry(**ODOM, stamp=2.01, received=1.53)
     assert [odom(1.55), odom(1.575)] == [False, False]
     assert odom(1.6)
+
+
+def test_the_next_hold_is_predicted_from_the_recent_call_times() -> None:
+    """`_call_pattern`: the nominal period until five calls are known; then the last gap of a
+    steady clock (to 0.1 % of the period), the gap before last of one that alternates (30, 20,
+    30 ms: the next is the one two back) with both holds, and the median of an irregular one."""
+    from collections import deque
+
+    nav = ut_nav()  # 20 Hz: a period of 50 ms
+
+    def pattern(*times: float) -> tuple[float, tuple[float, float] | None]:
+        nav._calls = deque(times, maxlen=nav._calls.maxlen)
+        nav._hold_cache = None
+        return nav._call_pattern()
+
+    assert pattern(0.0, 0.03, 0.05, 0.08) == (0.05, None)  # four calls: too few
+    hold, alternation = pattern(0.0, 0.04, 0.08, 0.12, 0.16)
+    assert hold == pytest.approx(0.04) and alternation is None
+    jitter = 0.99e-3 * 0.05  # within 0.1 % of the period: steady, the last gap
+    hold, alternation = pattern(0.0, 0.04, 0.08, 0.12, 0.16 + jitter)
+    assert hold == pytest.approx(0.04 + jitter, rel=1e-9) and alternation is None
+    hold, alternation = pattern(0.0, 0.04, 0.08, 0.12, 0.16 + 1.01e-3 * 0.05)  # not steady, not alternating
+    assert alternation is None and hold == pytest.approx(0.04, rel=1e-9)
+    hold, alternation = pattern(0.0, 0.03, 0.05, 0.08, 0.10, 0.13)
+    assert hold == pytest.approx(0.02) and alternation == pytest.approx((0.02, 0.03))
+    hold, alternation = pattern(0.0, 0.03, 0.05, 0.08, 0.10)
+    assert hold == pytest.approx(0.03) and alternation == pytest.approx((0.03, 0.02))
+    hold, alternation = pattern(0.0, 0.01, 0.05, 0.12, 0.13, 0.21)  # gaps 10, 40, 70, 10, 80 ms
+    assert hold == pytest.approx(0.04) and alternation is None
+    # Asked again before the next call: the same answer, from the cache.
+    nav._calls.append(0.26)
+    nav._hold_cache = (len(nav._calls), nav._calls[-1], nav.period, 0.123, None)
+    assert nav._call_pattern() == (0.123, None) and nav._hold_time() == 0.123
