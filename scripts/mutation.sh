@@ -8,10 +8,11 @@
 #                                                    # only these tests (a lower bound on the kill
 #                                                    # rate, far quicker for functions every test runs)
 #   MUTATION_SURVIVORS=DIR scripts/mutation.sh FILE  # also write each survivor's diff to DIR/<mutant>.diff
-#   MUTATION_ONLY='*_search__mutmut_*' scripts/mutation.sh FILE
-#                                                    # only the mutants whose names match (fnmatch; a
-#                                                    # class method's name is Class + U+01C1 + method);
-#                                                    # the table then counts those alone
+#   MUTATION_ONLY='*_search__mutmut_* *observe__mutmut_*' scripts/mutation.sh FILE
+#                                                    # only the mutants whose names match one of these
+#                                                    # patterns (fnmatch, space-separated; a class
+#                                                    # method's name is Class + U+01C1 + method); the
+#                                                    # table then counts those alone
 #
 # mutmut copies the package into mutants/ and imports it from there, so it runs in a venv of
 # its own (.venv-mutation) where f110nav itself is not installed, on a copy of the committed
@@ -30,6 +31,7 @@ if [ ! -x "$VENV/bin/mutmut" ]; then
   "$VENV/bin/pip" install --quiet numpy typer rich pytest hypothesis matplotlib 'mutmut>=3,<4' 2>/dev/null
 fi
 TESTS=(${MUTATION_TESTS:-tests/core/ tests/sim/ tests/test_acceptance.py})
+read -r -a ONLY <<< "${MUTATION_ONLY:-}"  # patterns, unexpanded
 SELECTION=$(printf '"%s", ' "${TESTS[@]}")
 SELECTION=${SELECTION%, }
 WORK=$(mktemp -d /tmp/f110nav-mutation.XXXXXX)
@@ -47,12 +49,12 @@ source_paths = ["$file"]
 pytest_add_cli_args_test_selection = [$SELECTION]
 also_copy = ["src/", "tests/"]
 TOML
-  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" ${MUTATION_ONLY:+"$MUTATION_ONLY"} >/dev/null 2>&1 || true)
+  (cd "$WORK/tree" && F110NAV_EXAMPLES=25 "$VENV/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" "${ONLY[@]}" >/dev/null 2>&1 || true)
   only() {  # the results lines of the mutants MUTATION_ONLY selects (all without it)
     python3 -c 'import fnmatch, sys
-pattern = sys.argv[1] or "*"
+patterns = sys.argv[1].split() or ["*"]
 for line in sys.stdin:
-    if fnmatch.fnmatch(line.split(":")[0].strip(), pattern):
+    if any(fnmatch.fnmatch(line.split(":")[0].strip(), p) for p in patterns):
         sys.stdout.write(line)' "${MUTATION_ONLY:-}"
   }
   counts=$(cd "$WORK/tree" && "$VENV/bin/mutmut" results --all true 2>/dev/null | only | awk -F': ' '{print $NF}' | sort | uniq -c)
