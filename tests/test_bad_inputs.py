@@ -39,8 +39,9 @@ def snapshot(folder: Path) -> dict[str, str]:
     }
 
 
-def assert_refused(args: Sequence[str], cwd: Path, *names: str, blocked: str = "") -> str:
-    """The acceptance of one case; returns the line."""
+def assert_refused(args: Sequence[str], cwd: Path, *names: str, blocked: str = "", startup: float = 0.0) -> str:
+    """The acceptance of one case; returns the line. startup [s]: what the command must load
+    before it can refuse (an extra's import), on top of REFUSAL_S."""
     before = snapshot(cwd)
     done, seconds = run(args, cwd, blocked=blocked)
     lines = done.stderr.strip().splitlines()
@@ -50,7 +51,7 @@ def assert_refused(args: Sequence[str], cwd: Path, *names: str, blocked: str = "
     assert lines[0].startswith("error: "), lines
     for name in names:
         assert name in lines[0], (name, lines[0])
-    assert seconds < REFUSAL_S, (args, seconds)
+    assert seconds < REFUSAL_S + startup, (args, seconds, startup)
     assert snapshot(cwd) == before, args
     return lines[0]
 
@@ -131,9 +132,17 @@ def test_log_tools(work: Path, excitation_log: Path, args: list[str], names: lis
 
 
 def test_an_unreachable_dask_scheduler(work: Path) -> None:
-    # Port 1 on loopback: nothing listens, the connection is refused at once.
+    """Port 1 on loopback: nothing listens, the connection is refused at once (not after dask's
+    30 s connect timeout). The refusal may take what importing dask.distributed takes on this
+    machine on top of the usual bound (measured here: 2.16 s in all once on a loaded machine)."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import dask.distributed"], check=True, timeout=60)
+    startup = time.perf_counter() - start
     assert_refused(
-        ["sweep", "spec.toml", "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"], work, "--scheduler"
+        ["sweep", "spec.toml", "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"],
+        work,
+        "--scheduler",
+        startup=startup,
     )
 
 
