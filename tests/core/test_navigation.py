@@ -496,9 +496,16 @@ def test_one_wrong_stamp_is_outvoted_by_the_messages_in_order_after_it(
     assert nav._last_stamp == 1.15 and nav._estimator is first
     with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
         assert odom(0.35)  # the third in order: the wrong stamp is outvoted
-    assert "odometry stamp 1.150000 s was wrong: 3 later messages are in order before it" in caplog.text
+    assert [r.getMessage() for r in caplog.records if "wrong" in r.getMessage()] == [
+        "odometry stamp 1.150000 s was wrong: 3 later messages are in order before it; accepting them"
+    ]
     assert nav._last_stamp == 0.35
-    assert (nav._estimator is None) if not estimator else (nav._estimator is not first)
+    if estimator:
+        from f110nav.core.estimator import ArcEstimator
+
+        assert isinstance(nav._estimator, ArcEstimator) and nav._estimator is not first
+    else:
+        assert nav._estimator is None
     assert nav._rest.samples == 1  # the window starts again with the message taken
     assert odom(0.375) and not odom(0.36)  # then in order as usual
 
@@ -537,7 +544,191 @@ def test_the_next_hold_is_predicted_from_the_recent_call_times() -> None:
     assert hold == pytest.approx(0.03) and alternation == pytest.approx((0.03, 0.02))
     hold, alternation = pattern(0.0, 0.01, 0.05, 0.12, 0.13, 0.21)  # gaps 10, 40, 70, 10, 80 ms
     assert hold == pytest.approx(0.04) and alternation is None
+    hold, alternation = pattern(0.0, 0.01, 0.04, 0.06, 0.09, 0.11)  # 10, 30, 20, 30, 20: the first breaks it
+    assert hold == pytest.approx(0.02) and alternation is None
+    # The answer is kept for the same calls only: a later last call is asked anew.
+    nav._calls = deque([0.0, 0.04, 0.08, 0.12, 0.16], maxlen=nav._calls.maxlen)
+    nav._hold_cache = None
+    assert nav._call_pattern()[0] == pytest.approx(0.04)
+    nav._calls.pop()
+    nav._calls.append(0.16 + 0.5e-3 * 0.05)  # still steady: the new last gap
+    assert nav._call_pattern()[0] == pytest.approx(0.04 + 0.5e-3 * 0.05, rel=1e-9)
     # Asked again before the next call: the same answer, from the cache.
     nav._calls.append(0.26)
     nav._hold_cache = (len(nav._calls), nav._calls[-1], nav.period, 0.123, None)
     assert nav._call_pattern() == (0.123, None) and nav._hold_time() == 0.123
+
+
+def _at(nav: Navigation, stamp: float, x: float, y: float = 0.0, theta: float = 0.0, v: float = 0.0) -> bool:
+    """One odometry message at `stamp`, received then: pose (x, y, theta), body speed v."""
+    return nav.update_odometry(loc=(x, y), angle=theta, vel=(v, 0.0), ang_vel=0.0, stamp=stamp, received=stamp)
+
+
+@pytest.mark.parametrize("curvature", [0.0, 0.5])
+def test_an_odometry_jump_re_anchors_the_arc_where_the_car_was(
+    curvature: float, caplog: pytest.LogCaptureFixture
+) -> None:
+    """After 0.3 m along its arc, on odometry that reads 1.25 x the travel (told so), the car
+    stands and the odometry's frame jumps by 1 m: the first message beyond any plausible motion
+    is refused as an outlier, the second with the same offset is the jump. The arc is
+    re-anchored through the new pose at the progress the estimate had, so progress goes on from
+    0.3 m in the new frame; raw odometry (never re-anchored) has the jump in it; the jump is
+    counted, noted and logged."""
+    from f110nav.sim import OdometryErrors
+
+    car = exact_ut().with_changes(odometry=OdometryErrors(scale_error=0.25))
+    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), odometry_scale=1.25)
+    run_drive(nav, car, distance=0.3, curvature=curvature, limits=LIMITS, control_rate=20.0)
+    assert nav.done and nav._odom is not None
+    odom, stamp, clock = nav._odom, nav._last_stamp, nav._clock
+    before = nav._measured
+    assert before == pytest.approx(0.3, abs=1e-3)
+    x, y = odom.x + 1.0, odom.y
+
+    def jumped(k: int) -> bool:
+        return nav.update_odometry(
+            loc=(x, y), angle=odom.theta, vel=(0.0, 0.0), ang_vel=0.0, stamp=stamp + 0.05 * k, received=clock + 0.05 * k
+        )
+
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        assert not jumped(1)  # beyond any plausible motion: an outlier
+        assert nav.jumps == 0
+        assert jumped(2)  # the same offset again: the frame jumped
+    assert nav.jumps == 1
+    assert nav._measured == pytest.approx(before, abs=1e-4)
+    import re
+
+    note = re.fullmatch(r"odometry jumped by ([+-]\d\.\d{3}) m at (\d+\.\d{3}) s; re-anchored", nav._note)
+    assert note is not None and 0.5 <= abs(float(note[1])) <= 1.0  # 1 m of frame / 1.25, seen along the arc
+    assert float(note[2]) == pytest.approx(stamp + 0.1, abs=1e-3)
+    assert any(r.getMessage() == nav._note for r in caplog.records)
+    nav.run(clock + 0.1)
+    assert nav.status.jumps == 1 and nav.status.measured_position == pytest.approx(before, abs=1e-4)
+    assert jumped(3) and nav._measured == pytest.approx(before, abs=1e-4)  # the new frame holds
+    raw_jump = nav._raw - before
+    assert abs(raw_jump) >= 0.5  # raw: the jump is in it (1 m of frame, seen along the arc)
+
+
+def test_odometry_is_taken_in_its_own_scale() -> None:
+    """odometry_scale: odometry that reads 1.25 x the travel. Its positions and speeds are
+    divided by it everywhere: the measured and the raw progress, and what the learner sees."""
+    nav = Navigation(LIMITS, Latency(0.0, 0.0), 20.0, odometry_scale=1.25, estimator=None)
+    nav.set_goal(2.0)
+    for k in range(5):
+        assert _at(nav, 0.05 * k, 1.25 * 0.1 * k, v=1.25 * 2.0)
+    seen = [entry for entry in nav._unobserved if not math.isnan(entry[2])]
+    assert [position for _, position, _ in seen] == pytest.approx([0.1 * k for k in range(5)])
+    assert all(speed == pytest.approx(2.0) for _, _, speed in seen)
+    nav.run(0.25)
+    assert nav._measured == pytest.approx(0.4) and nav._raw == pytest.approx(0.4)
+    assert nav.status.odometry_position == pytest.approx(0.4)
+    assert nav._odom is not None and nav._measurement()[2] == pytest.approx(2.0)
+
+
+def test_bad_odometry_is_refused_with_the_reason(caplog: pytest.LogCaptureFixture) -> None:
+    """Each refusal says why: malformed, a duplicate (the same stamp) and an out-of-order stamp
+    apart, a stamp ahead of the clock (by how much, and the bound; once), a bad arrival time
+    (a ConfigError naming `received` and its unit)."""
+    nav = ut_nav()
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        assert not nav.update_odometry(loc=(0.0,), angle=0.0, vel=(0.0, 0.0), ang_vel=0.0, stamp=0.0)
+        assert _at(nav, 1.0, 0.0)
+        assert not _at(nav, 1.0, 0.0)
+        assert not _at(nav, 0.5, 0.0)
+    messages = [r.getMessage() for r in caplog.records]
+    assert messages == [
+        "rejected malformed odometry (loc and vel need two numbers)",
+        "rejected duplicated odometry stamp 1.000000 s (last 1.000000 s)",
+        "rejected out-of-order odometry stamp 0.500000 s (last 1.000000 s)",
+    ]
+    caplog.clear()
+    nav.run(2.0)  # the clock: 2.0 s; a message without `received` is due by the next call (2.05 s)
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        assert nav.update_odometry(**ODOM, stamp=2.05 + 0.1 - 1e-6)  # within the 0.1 s bound
+        assert not nav.update_odometry(**ODOM, stamp=2.05 + 0.6)
+        assert not nav.update_odometry(**ODOM, stamp=2.05 + 0.7)  # refused silently
+    assert [r.getMessage() for r in caplog.records] == [
+        "rejected odometry stamped +0.600 s ahead of the controller's clock (bound 0.1 s); "
+        "further ones are refused silently"
+    ]
+    assert not nav.update_odometry(**ODOM, stamp=3.0, received=2.9 - 0.1)  # 0.2 s ahead of its arrival
+    with pytest.raises(ConfigError, match=r"^received must be a finite number in \(-inf, inf\) s, got nan$"):
+        nav.update_odometry(**ODOM, stamp=4.0, received=math.nan)
+
+
+def test_odometry_goes_stale_by_its_arrival_time() -> None:
+    """Staleness is judged on arrival too: messages that arrived (`received`) longer than
+    odom_timeout before `now` are stale whatever their stamps say."""
+    nav = ut_nav(odom_timeout=0.25)
+    nav.set_goal(1.0)
+    for k in range(5):  # stamped 0.09 s after they arrive (within the 0.1 s bound)
+        assert nav.update_odometry(**ODOM, stamp=0.09 + 0.05 * k, received=0.05 * k)
+    nav.run(0.2 + 0.24)
+    fresh = nav.status
+    nav.run(0.2 + 0.26)  # 0.17 s after the last stamp, 0.26 s after it arrived
+    stale = nav.status
+    assert fresh.phase is not Phase.STALE
+    assert stale.phase is Phase.STALE and "old by arrival" in stale.reason
+
+
+def test_the_status_reports_positions_from_where_the_goal_was_set() -> None:
+    """NavStatus after a second goal, set where the first ended: positions count from there,
+    the distance to go from the prediction, the curvature, the jumps and what was learned."""
+    car = exact_ut()
+    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=True)
+    assert nav.run(0.0).velocity == 0.0 and nav.status.measured_position == 0.0  # nothing known yet
+    run_drive(nav, car, distance=0.6, limits=LIMITS, control_rate=20.0)
+    assert nav.done
+    nav.set_goal(-0.4, 0.5)
+    nav.run(nav._clock + 0.05)
+    status = nav.status
+    assert (status.goal, status.curvature, status.done, status.jumps) == (-0.4, 0.5, False, 0)
+    assert abs(status.measured_position) <= 1e-3 and abs(status.predicted_position) <= 1e-3
+    assert status.distance_to_go == pytest.approx(status.goal - status.predicted_position, abs=1e-12)
+    assert status.odometry_position == nav._raw
+    assert status.learned is not None and status.learned.samples > 0
+
+
+def test_the_limit_cycle_guard_latches_on_the_fourth_reversal(caplog: pytest.LogCaptureFixture) -> None:
+    """Sign changes of the command are counted one each; a zero command changes no sign; the
+    fourth reversal latches the guard, once, with its warning."""
+    nav = ut_nav()
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        for velocity, reversals in [(0.5, 0), (0.0, 0), (-0.2, 1), (0.0, 1), (-0.1, 1), (0.3, 2), (-0.3, 3)]:
+            nav._watch_for_limit_cycle(velocity)
+            assert nav._reversals == reversals and not nav._cycle_guard
+        nav._watch_for_limit_cycle(0.1)
+        assert nav._reversals == 4 and nav._cycle_guard
+        nav._watch_for_limit_cycle(-0.1)
+    assert [r.getMessage() for r in caplog.records] == [
+        "limit cycle near the goal: correcting open loop from rest (the latency or speed-loop model is off)"
+    ]
+
+
+def test_the_lead_asks_the_learner_whether_the_model_in_use_is_its_own() -> None:
+    """`_lead_loop` tells the learner the model in use and whether it is the learner's own:
+    the same object, or the same model within 0.5 % at the same dead time (within 0.1 ms)."""
+    calls: list[tuple[object, bool, bool]] = []
+
+    class Asked(HeldLearner):
+        def lead_loop(self, in_use: Any, *, known: bool, current: bool) -> Any:
+            calls.append((in_use, known, current))
+            return in_use
+
+    in_use = FirstOrder(0.15, 0.10, 6.0)
+    nav = Navigation(LIMITS, Latency(0.05, 0.05), 20.0, speed_loop=in_use, adapt=True)
+    nav._loop = in_use
+    for held, offset, current in [
+        (in_use, 0.0, True),
+        (FirstOrder(0.1504, 0.1003, 6.02), 0.0, True),
+        (FirstOrder(0.1504, 0.1003, 6.02), 0.9e-4, True),
+        (FirstOrder(0.1504, 0.1003, 6.02), 1.1e-4, False),
+        (FirstOrder(0.152, 0.10, 6.0), 0.0, False),
+    ]:
+        learner = Asked(held, confirmed=True)
+        learner.offset = offset
+        nav._learner = learner  # type: ignore[assignment]
+        assert nav._lead_loop() is in_use
+        assert calls[-1] == (in_use, nav.model_known, current)
+    nav._learner = None
+    assert nav._lead_loop() is in_use
