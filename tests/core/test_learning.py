@@ -197,7 +197,7 @@ _SHORT_20HZ = pytest.param(
     0.5,
     marks=pytest.mark.xfail(
         strict=True,
-        reason="issue 11: 5.3 % past the limit; the fit's speeding-up constant from 7 horizons is 1.7x too "
+        reason="issue 11: 5.4 % past the limit; the fit's speeding-up constant from 7 horizons is 1.7x too "
         "slow, the prediction it makes of the commands in flight 0.12 m/s too low, and a braking command "
         "leading from that speed brakes harder (not learning: 7.4 % at 40 Hz)",
     ),

@@ -51,7 +51,8 @@ def _goals_at_1khz(control_rate: float, adapt: bool) -> tuple[list[float], list[
 
 LEARNED_LAG = pytest.mark.xfail(
     strict=True,
-    reason="issue 11: 17.5 % past the limit over 25 ms; at 1 kHz the learner fits the car's 5 ms tick as a "
+    reason="issue 11: 8.5 % past the limit over 25 ms (17.5 % before the lead went through the model in use); "
+    "at 1 kHz the learner fits the car's 5 ms tick as a "
     "first-order loop (tau_down ~5 ms), and braking commands led through it overshoot at each tick",
 )
 
