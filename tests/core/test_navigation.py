@@ -592,9 +592,14 @@ def test_an_odometry_jump_re_anchors_the_arc_where_the_car_was(
 
     with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
         assert not jumped(1)  # beyond any plausible motion: an outlier
-        assert nav.jumps == 0
+        assert nav.jumps == 0 and nav._note == f"odometry outlier at {stamp + 0.05:.3f} s rejected"
+        assert caplog.records[-1].getMessage() == (
+            f"rejected outlier odometry at stamp {stamp + 0.05:.6f} s (far from the prediction)"
+        )
+        assert nav._learner is not None and len(nav._learner._recent) > 1
         assert jumped(2)  # the same offset again: the frame jumped
     assert nav.jumps == 1
+    assert len(nav._learner._recent) == 0  # no horizon of the learner may span the jump
     assert nav._measured == pytest.approx(before, abs=1e-4)
     import re
 
@@ -607,6 +612,8 @@ def test_an_odometry_jump_re_anchors_the_arc_where_the_car_was(
     assert jumped(3) and nav._measured == pytest.approx(before, abs=1e-4)  # the new frame holds
     raw_jump = nav._raw - before
     assert abs(raw_jump) >= 0.5  # raw: the jump is in it (1 m of frame, seen along the arc)
+    x += 1.0  # and again: counted again
+    assert not jumped(4) and jumped(5) and nav.jumps == 2
 
 
 def test_odometry_is_taken_in_its_own_scale() -> None:
@@ -652,6 +659,8 @@ def test_bad_odometry_is_refused_with_the_reason(caplog: pytest.LogCaptureFixtur
         "further ones are refused silently"
     ]
     assert not nav.update_odometry(**ODOM, stamp=3.0, received=2.9 - 0.1)  # 0.2 s ahead of its arrival
+    assert nav.update_odometry(**ODOM, stamp=5.0, received=4.95)  # its arrival, not the clock, is the bound
+    assert nav.update_odometry(**ODOM, stamp=6.1, received=6.0)  # exactly at the bound: taken
     with pytest.raises(ConfigError, match=r"^received must be a finite number in \(-inf, inf\) s, got nan$"):
         nav.update_odometry(**ODOM, stamp=4.0, received=math.nan)
 
@@ -724,11 +733,31 @@ def test_the_lead_asks_the_learner_whether_the_model_in_use_is_its_own() -> None
         (FirstOrder(0.1504, 0.1003, 6.02), 0.9e-4, True),
         (FirstOrder(0.1504, 0.1003, 6.02), 1.1e-4, False),
         (FirstOrder(0.152, 0.10, 6.0), 0.0, False),
+        (FirstOrder(0.1504, 0.1003, 6.02), 1e-4, True),  # 0.1 ms apart: the same dead time
     ]:
         learner = Asked(held, confirmed=True)
         learner.offset = offset
         nav._learner = learner  # type: ignore[assignment]
         assert nav._lead_loop() is in_use
         assert calls[-1] == (in_use, nav.model_known, current)
+    nav._offset = 0.01  # both moved the dead time by 10 ms: the same
+    learner = Asked(FirstOrder(0.1504, 0.1003, 6.02), confirmed=True)
+    learner.offset = 0.01
+    nav._learner = learner  # type: ignore[assignment]
+    nav._lead_loop()
+    assert calls[-1][2] is True
     nav._learner = None
     assert nav._lead_loop() is in_use
+
+
+def test_an_adapter_that_never_calls_learn_hands_odometry_over_in_batches() -> None:
+    """Odometry waits for `learn()` in a list; an adapter that never calls it hands the list
+    to the learner once it holds _UNOBSERVED_MAX entries, not one later."""
+    from f110nav.core import navigation
+
+    nav = ut_nav()
+    for k in range(navigation._UNOBSERVED_MAX - 1):
+        assert _at(nav, 0.01 * k, 0.0)
+    assert len(nav._unobserved) == navigation._UNOBSERVED_MAX - 1
+    assert _at(nav, 0.01 * navigation._UNOBSERVED_MAX, 0.0)
+    assert nav._unobserved == []
