@@ -312,3 +312,32 @@ def test_an_offset_below_a_jump_is_one_outlier_then_followed() -> None:
     settled = est.estimate()
     assert settled.position == pytest.approx(0.025 * 59 + 0.1, abs=1e-3)
     assert settled.speed == pytest.approx(1.0, abs=0.02)
+
+
+def test_the_estimator_times_messages_by_its_stamp_clock_and_the_motion() -> None:
+    """`ArcEstimator.smooth_time` is its stamp clock's `correct` with what the message
+    measured: exact stamps in a 30, 30, 25 ms pattern (which always look jittered on a steady
+    clock) are kept exact once the motion shows it; the stamps alone would be smoothed; with
+    regular_stamps=False there is no clock and every stamp is taken as it is. Jittered stamps
+    of a steady clock are smoothed, their jitter measured (uniform +-10 ms: 5.8 ms std)."""
+    stamps = np.cumsum(np.tile([0.030, 0.030, 0.025], 100))
+    speed = 1.5
+    est = ArcEstimator(EstimatorConfig(), Ideal())
+    assert est.clock is not None
+    out = [est.smooth_time(float(t), speed * float(t), speed) for t in stamps]
+    assert np.max(np.abs(np.array(out[20:]) - stamps[20:])) == 0.0 and est.clock.jitter == 0.0
+    alone = ArcEstimator(EstimatorConfig(), Ideal())
+    out = [alone.smooth_time(float(t)) for t in stamps]
+    assert np.max(np.abs(np.array(out[20:]) - stamps[20:])) > 1e-3  # no motion to go by: smoothed
+    raw = ArcEstimator(EstimatorConfig(regular_stamps=False), Ideal())
+    assert raw.clock is None and raw.smooth_time(1.2345, 1.0, 1.0) == 1.2345
+
+    rng = np.random.default_rng(5)
+    clock = StampClock()
+    for k in range(400):
+        clock.correct(3.0 + 0.025 * k + float(rng.uniform(-0.01, 0.01)))
+    assert clock.regular and clock.smoothing
+    assert clock.jitter == pytest.approx(0.01 / math.sqrt(3.0), rel=0.15)
+    # what is left of the jitter: 2 / sqrt(the points in the fit)
+    assert clock.residual_factor == pytest.approx(2.0 / math.sqrt(len(clock._points)), rel=1e-12)
+    assert clock.residual_factor < 0.2
