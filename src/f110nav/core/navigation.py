@@ -659,9 +659,7 @@ class Navigation:
             return False
         offset = learner.offset
         loop = learner.loop()
-        if loop is self._loop and offset == self._offset:
-            return False
-        if abs(offset - self._offset) <= 1e-4 and _close_loops(loop, self._loop):
+        if self._in_use(loop, offset):
             return False
         if self._status.phase == Phase.CORRECT:
             return False
@@ -697,9 +695,15 @@ class Navigation:
         learner = self._learner
         if learner is None:
             return self._loop
-        held = learner.loop()
-        current = held is self._loop or (abs(learner.offset - self._offset) <= 1e-4 and _close_loops(held, self._loop))
+        current = self._in_use(learner.loop(), learner.offset)
         return learner.lead_loop(self._loop, known=self.model_known, current=current)
+
+    def _in_use(self, loop: SpeedLoop, offset: float) -> bool:
+        """Is (loop, dead-time offset [s]) the model in use, to within what is not worth a
+        switch (the same model within 0.5 %, dead times within 0.1 ms)?"""
+        if loop is self._loop and offset == self._offset:
+            return True
+        return abs(offset - self._offset) <= 1e-4 and _close_loops(loop, self._loop)
 
     def _settled(self, speed: float) -> bool:
         """Nothing left to move the car: the model rolls it no further than 1 % of tolerance."""
