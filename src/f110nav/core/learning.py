@@ -223,8 +223,11 @@ class CarLearner:
         fitted a loop 40 % slower than it is, explaining the data to 1.2x the noise; led fully
         through it, the car accelerated 5 % past the limit. The next fit moved it by 25 %."""
         score = self._score_learned if self._active else self._score_told
-        enough = score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
-        return enough and (self._settled or not self._active)
+        return self._explains(score) and (self._settled or not self._active)
+
+    def _explains(self, score: float) -> bool:
+        """Does a model of this fit score explain the car to near its noise, on enough data?"""
+        return score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
 
     @property
     def offset(self) -> float:
@@ -254,8 +257,8 @@ class CarLearner:
         does not switch for). The told model, in use while a fit is not adopted, is confirmed
         by its own score; an older fit, by nothing.
         """
-        told_confirmed = self._score_told <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
-        if known or (self.confirmed if current else in_use is self.told_loop and told_confirmed):
+        told_confirmed = in_use is self.told_loop and self._explains(self._score_told)
+        if known or (self.confirmed if current else told_confirmed):
             return in_use
         cached = self._lead_cache
         if cached is not None and cached[0] is in_use:
@@ -346,19 +349,22 @@ class CarLearner:
             # jump made a loop of 1.5 ms "explain" 2e4 x the noise, and the drive never ended.
             self._recent = deque([recent[-1]])
             return
-        # Each end is read off by the motion during its time error (the odometry's own accelerations).
-        q1 = recent[-1][3]
-        var_dv = q0 * _accel(recent[0], recent[1]) ** 2 + q1 * _accel(recent[-2], recent[-1]) ** 2
-        var_ds = q0 * v0**2 + q1 * speed**2
-        row = (t0, v0, time, speed - v0, position - s0, speed, var_dv, var_ds)
-        if not self._informative(t0 - horizon_back, time - float(self._lower[0]), v0):
+        informative = self._informative(t0 - horizon_back, time - float(self._lower[0]), v0)
+        if not informative:
             # A steady cruise says nothing of the loop's lag, but its distance shows the
             # odometry's gain (3 % of 3 m/s over a horizon: millimetres): one horizon in
             # each, for the full fit only (a quick fit cannot move the gain, and explained
             # the cruise of a car whose odometry reads 3 % short by a loop of 0.44 s).
             cruise = abs(v0) >= 0.2 and abs(speed - v0) <= 0.02 * abs(speed) + 0.005
-            if cruise and (not self._cruise or t0 >= self._cruise[-1][2]):
-                self._cruise.append(row)
+            if not cruise or (self._cruise and t0 < self._cruise[-1][2]):
+                return
+        # Each end is read off by the motion during its time error (the odometry's own accelerations).
+        q1 = recent[-1][3]
+        var_dv = q0 * _accel(recent[0], recent[1]) ** 2 + q1 * _accel(recent[-2], recent[-1]) ** 2
+        var_ds = q0 * v0**2 + q1 * speed**2
+        row = (t0, v0, time, speed - v0, position - s0, speed, var_dv, var_ds)
+        if not informative:
+            self._cruise.append(row)
             return
         self._data.append(row)
         self._new += 1
