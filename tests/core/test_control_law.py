@@ -157,3 +157,96 @@ def test_a_car_whose_odometry_reads_off_stays_within_its_true_limits_on_a_model_
     assert result.max_accel_mps2 <= 4.0 * (1.0 + 1e-6) and result.max_decel_mps2 <= 4.0 * (1.0 + 1e-6)
     gain = 1.0 + scale_error
     assert result.max_speed_mps >= 3.0 * min(1.0, gain) / gain * 0.999  # and no slower than that
+
+
+# Exact binary fractions (a = b = 5 m/s^2 at 25 ms: 0.125 m/s a period) so that ranges which
+# touch, touch exactly.
+EXACT = StepPlan.build(MotionLimits(2.0, 5.0, 5.0), RateLimited(40.0), 0.025)
+
+
+def test_a_car_above_the_speed_limit_is_brought_back_to_it_at_once() -> None:
+    """Pushed past the limit, both ends of the reachable speeds sit at the limit on the side
+    the car is on (not a range that lets it stay above)."""
+    assert EXACT.reachable(2.5) == (2.0, 2.0)
+    assert EXACT.reachable(-2.5) == (-2.0, -2.0)
+    assert EXACT.target_speed(100.0, 2.5) == 2.0
+
+
+def test_a_longer_hold_reaches_further_in_proportion() -> None:
+    assert EXACT.reachable(1.0, 0.05) == (0.75, 1.25)  # two periods' change in a 50 ms hold
+    assert EXACT.reachable(1.0, 0.0125) == (0.9375, 1.0625)
+
+
+def test_the_previous_target_bounds_the_change_where_the_two_overlap() -> None:
+    """The prediction says 1.0 m/s, the previous target was 1.0625: the target moves from both
+    by no more than a period's change, so braking hard ends at 1.0625 - 0.125, not 1.0 - 0.125
+    (and speeding up at 1.125, the prediction's reach)."""
+    near, far = 0.05, 100.0
+    assert EXACT.target_speed(near, 1.0, previous=1.0625) == 0.9375
+    assert EXACT.target_speed(near, 1.0) == 0.875
+    assert EXACT.target_speed(far, 1.0, previous=1.0625) == 1.125
+    # The other side: the previous target below the prediction.
+    assert EXACT.target_speed(far, 1.0, previous=0.9375) == 1.0625
+    # Ranges that meet in one speed: that speed.
+    assert EXACT.target_speed(near, 1.0, previous=1.25) == 1.125
+    # Ranges apart: the prediction wins.
+    assert EXACT.target_speed(near, 1.0, previous=1.5) == 0.875
+
+
+def test_the_change_from_the_previous_target_is_limited_to_the_time_since_it() -> None:
+    """A call bunched 12.5 ms after the last one, holding a full period: the target moves from
+    the previous one by what 12.5 ms allow, from the prediction by a period's change."""
+    assert EXACT.target_speed(100.0, 1.0, previous=1.0, since=0.0125) == 1.0625
+    assert EXACT.target_speed(0.05, 1.0, previous=1.0, since=0.0125) == 0.9375
+    # Over a 50 ms hold, the previous target's reach is that hold's.
+    assert EXACT.target_speed(100.0, 1.0, hold=0.05, previous=1.0) == 1.25
+    assert EXACT.target_speed(100.0, 1.0, hold=0.05, previous=0.875) == 1.125
+
+
+def test_a_lowered_speed_limit_is_ramped_down_to_at_the_deceleration_limit() -> None:
+    """A previous target of 3 m/s with a 2 m/s limit: 3 - 0.125 this period (over a bunched
+    12.5 ms, half that), never a step to the new limit, and never more than braking needs."""
+    assert EXACT.target_speed(100.0, 3.0, previous=3.0) == 2.875
+    assert EXACT.target_speed(100.0, 3.0, previous=3.0, since=0.0125) == 2.9375
+    assert EXACT.target_speed(100.0, 2.125, previous=2.125) == 2.0  # the ramp ends at the limit
+    assert EXACT.target_speed(-100.0, -3.0, previous=-3.0) == -2.875
+    # Near the goal the same: braking is bounded by the deceleration limit either way.
+    assert EXACT.target_speed(0.1, 3.0, previous=3.0) == 2.875
+
+
+def test_calls_closer_than_the_lag_allowance_follow_the_previous_targets_ramp() -> None:
+    """Calls 5 ms apart on a loop that does not lag: a car taking commands at its own tick
+    trails the previous target by more than 5 ms of change; while it trails by no more than the
+    allowance, the target follows the previous one's ramp, not the prediction's reach."""
+    plan = StepPlan.build(MotionLimits(2.0, 4.0, 4.0), RateLimited(9.0), 0.005)
+    previous, trailing = 1.0, 1.0 - 0.05  # 12.5 ms of change behind: within the 25 ms allowance
+    assert plan.target_speed(100.0, trailing, previous=previous) == pytest.approx(previous + 0.02)
+    # Beyond the allowance the prediction's own reach stands.
+    assert plan.target_speed(100.0, 1.0 - 0.2, previous=previous) == pytest.approx(0.8 + 0.02)
+    # A lagging loop model trails by its lag already: its prediction is what it reaches.
+    lagging = StepPlan.build(MotionLimits(2.0, 4.0, 4.0), FirstOrder(0.05, 0.05, 40.0), 0.005)
+    assert lagging.target_speed(100.0, trailing, previous=previous) == pytest.approx(trailing + 0.02)
+
+
+def test_stopping_from_exactly_one_periods_braking_snaps_to_zero() -> None:
+    """At exactly a period's braking from rest (either way), a stop within snap of the goal is
+    the exact zero, not a speed a root search lands near it."""
+    for v0 in (0.125, -0.125):
+        stop = EXACT.stop_position(v0, 0.0)
+        assert EXACT.target_speed(stop + 1e-4 * np.sign(v0), v0, snap=2e-4) == 0.0
+
+
+@pytest.mark.parametrize("v", [0.3, 1.0, 1.7])
+def test_the_braking_displacement_is_the_distance_the_loop_brakes_in(v: float) -> None:
+    """A first-order loop braked `down` a period (its command leading), the last period the
+    remainder: the distance it covers is what the plan says, remainder included."""
+    plan = StepPlan.build(MotionLimits(2.0, 4.0, 4.0), FirstOrder(0.12, 0.08, 12.0), 0.05)
+    speed, covered = v, 0.0
+    while speed > 0.0:
+        target = max(speed - plan.down, 0.0)
+        u = plan.loop.command_for(speed, target, plan.period)
+        speed, ds = plan.loop.propagate(speed, u, plan.period)
+        covered += ds
+        speed = 0.0 if abs(speed) < 1e-12 else speed
+    assert v % plan.down > 1e-3  # a remainder, braked in the last period
+    assert plan.braking_displacement(v) == pytest.approx(covered, abs=1e-12)
