@@ -250,3 +250,27 @@ def test_the_braking_displacement_is_the_distance_the_loop_brakes_in(v: float) -
         speed = 0.0 if abs(speed) < 1e-12 else speed
     assert v % plan.down > 1e-3  # a remainder, braked in the last period
     assert plan.braking_displacement(v) == pytest.approx(covered, abs=1e-12)
+
+
+def test_a_lowered_limit_keeps_the_hold_the_previous_target_and_the_snap() -> None:
+    """Ramping down to a lowered limit is still the law: over a 50 ms hold it may brake two
+    periods' worth near the goal; a prediction a little under the previous target moves from
+    that target; a car the prediction finds slow stops exactly within snap."""
+    assert EXACT.target_speed(0.1, 2.125, hold=0.05, previous=2.125) == 1.875
+    assert EXACT.target_speed(0.1, 2.9375, previous=3.0) == 2.875
+    slow = 0.1
+    stop = EXACT.stop_position(slow, 0.0)
+    assert EXACT.target_speed(stop + 1e-4, slow, snap=2e-4, previous=3.0) == 0.0
+
+
+@pytest.mark.parametrize("loop", LOOPS, ids=lambda loop: type(loop).__name__)
+def test_a_goal_exactly_at_the_reach_of_a_short_hold_is_that_reach(loop: SpeedLoop) -> None:
+    """A 30 ms hold under a 50 ms period, the goal exactly where speeding up all that hold
+    (then braking) stops: the target is the top of that hold's reach, to the bit — judged by
+    the hold's stop, not the period's (which lies beyond the goal)."""
+    plan = StepPlan.build(MotionLimits(3.0, 4.0, 4.0), loop, 0.05)
+    v0, hold = 1.0, 0.03
+    hi = plan.reachable(v0, hold)[1]
+    remaining = plan.stop_position(v0, hi, hold)
+    assert plan.stop_position(v0, hi) > remaining + 1e-3
+    assert plan.target_speed(remaining, v0, hold=hold) == hi
