@@ -341,3 +341,43 @@ def test_the_estimator_times_messages_by_its_stamp_clock_and_the_motion() -> Non
     # what is left of the jitter: 2 / sqrt(the points in the fit)
     assert clock.residual_factor == pytest.approx(2.0 / math.sqrt(len(clock._points)), rel=1e-12)
     assert clock.residual_factor < 0.2
+
+
+@pytest.mark.parametrize("ours", [True, False], ids=["our command", "someone else drives"])
+def test_the_filter_predicts_and_corrects_as_the_kalman_equations_say(ours: bool) -> None:
+    """One predict-and-correct step, against the textbook filter written out with matrices:
+    through our command and a first-order loop, F = [[1, g], [0, phi]] of the loop's
+    exponential and process noise q [[dt^3/3, dt^2/2], [dt^2/2, dt]] scaled by how much the
+    speed changes; with no command of ours in effect, the speed held and the process noise at
+    least the unknown input's (the measurements lead). Then K = P S^-1."""
+    tau, u, dt = 0.2, 0.6, 0.05  # a gentle change: the process noise below its cap
+    loop = FirstOrder(tau, tau, 100.0)
+    config = EstimatorConfig(regular_stamps=False)
+    est = ArcEstimator(config, loop)
+    history = CommandHistory(horizon=10.0)
+    if ours:
+        history.record(0.0, u)
+    s0, v0 = 0.1, 0.5
+    assert est.update(0.0, s0, v0, history) == Verdict.ACCEPTED
+    r = np.diag([config.position_noise**2 + (v0 * config.stamp_jitter) ** 2, est.noise.speed_var(v0)])
+    p = r.copy()  # the first message: its own noise
+    decay = math.exp(-dt / tau) if ours else 1.0
+    g = tau * (1.0 - decay) if ours else dt
+    s1, v1 = (s0 + u * dt + (v0 - u) * g, u + (v0 - u) * decay) if ours else (s0 + v0 * dt, v0)
+    f = np.array([[1.0, g], [0.0, decay]])
+    activity = min(1.0, 0.02 + abs(v1 - v0) / dt / 4.0 + abs(v1) / 4.0)
+    noise = config.process_noise**2 * activity if ours else max(config.process_noise**2 * activity, 3.0**2)
+    q = noise * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+    p = f @ p @ f.T + q
+    measured = np.array([s1 + 0.003, v1 - 0.01])  # within the gate
+    r = np.diag([config.position_noise**2 + (measured[1] * config.stamp_jitter) ** 2, est.noise.speed_var(measured[1])])
+    gain = p @ np.linalg.inv(p + r)
+    x = np.array([s1, v1]) + gain @ (measured - np.array([s1, v1]))
+    p = (np.eye(2) - gain) @ p
+    assert est.update(dt, float(measured[0]), float(measured[1]), history) == Verdict.ACCEPTED
+    got = est.estimate()
+    assert got.time == dt
+    assert got.position == pytest.approx(x[0], rel=1e-7)
+    assert got.speed == pytest.approx(x[1], rel=1e-7)
+    assert got.position_std == pytest.approx(math.sqrt(p[0, 0]), rel=1e-5)
+    assert got.speed_std == pytest.approx(math.sqrt(p[1, 1]), rel=1e-5)
