@@ -372,3 +372,67 @@ def test_the_root_search_reaches_the_target_in_a_few_propagations(slow: bool) ->
     assert len(counts) >= 100  # the search itself was exercised, not only the closed forms
     assert sum(counts) / len(counts) <= 16.0
     assert max(counts) <= 70
+
+
+SLOW_START = FirstOrder(0.1, 0.05, 10.0, rest_gain=0.5, rest_speed=0.05)
+
+
+@pytest.mark.parametrize(
+    ("loop", "v", "u", "dt"),
+    [
+        (FirstOrder(0.2, 0.05, 20.0), 0.0, 1.0, 0.05),  # from rest forwards: the speeding-up constant
+        (FirstOrder(0.2, 0.05, 20.0), 0.0, -1.0, 0.05),  # and backwards
+        (FirstOrder(0.2, 0.05, 20.0), 1.0, 0.5, 0.05),  # braking from exactly 1 m/s: the braking one
+        (SLOW_START, 1.0, 0.0, 0.05),  # braking to a stop, above the rest speed: the usual gain
+        (SLOW_START, 0.0, 0.05, 0.05),  # a command exactly at the rest speed, from below
+        (SLOW_START, 1.0, 0.05, 0.05),  # and from above
+        # Slewing down past the rest speed, where the slower gain ends the slew (its knee, 0.025
+        # m/s, lies beyond): from 0.05 m/s on, the lag.
+        (FirstOrder(0.1, 0.05, 0.5, rest_gain=0.5, rest_speed=0.05), 0.6, 0.0, 1.5),
+    ],
+)
+def test_the_loop_at_its_edges_matches_integration(loop: FirstOrder, v: float, u: float, dt: float) -> None:
+    """Exact speeds where the loop's law changes (rest, the rest speed, a command at it, a slew
+    across it), which random floats almost never hit."""
+    v_end, dist = loop.propagate(v, u, dt)
+    v_ref, d_ref = euler(loop, v, u, dt)
+    assert v_end == pytest.approx(v_ref, abs=1e-4 * max(1.0, abs(u - v)))
+    assert dist == pytest.approx(d_ref, abs=1e-5 * max(1.0, dt / 0.05))
+
+
+@pytest.mark.parametrize(
+    ("loop", "v0", "v1"),
+    [
+        (FirstOrder(0.2, 0.05, 100.0), -0.5, 1.0),  # across zero, to exactly 1 m/s
+        (FirstOrder(0.2, 0.05, 100.0), 1.0, -0.5),  # across zero, from exactly 1 m/s
+        (FirstOrder(1.0, 0.8, 50.0), -0.5, 0.5),  # a slow loop across zero: a far command
+        (FirstOrder(1.0, 0.8, 50.0), 0.5, -0.5),
+        # A saturated start with the end within a period's slew (0.35 m/s): the lag's command
+        # would pass the saturation, so it slews first.
+        (FirstOrder(0.3, 0.2, 7.0), 1.0, 1.335),
+        (FirstOrder(0.3, 0.2, 7.0), 1.335, 1.0),
+    ],
+)
+def test_command_for_reaches_targets_at_the_edges(loop: FirstOrder, v0: float, v1: float) -> None:
+    dt = 0.05
+    assert abs(v1 - v0) < loop.max_change(dt)
+    u = loop.command_for(v0, v1, dt)
+    assert loop.propagate(v0, u, dt)[0] == pytest.approx(v1, abs=1e-9)
+
+
+def test_a_zero_hold_gets_a_finite_command() -> None:
+    """Two calls at one instant: nothing can change in no time, and the command is still a
+    number (the closed form would divide by zero)."""
+    for loop in (FirstOrder(0.2, 0.05, 20.0), RateLimited(9.0)):
+        assert math.isfinite(loop.command_for(1.0, 1.2, 0.0))
+
+
+def test_a_braking_step_beyond_the_loops_reach_is_what_it_can_do() -> None:
+    loop = RateLimited(8.0)
+    assert loop.braking_excess(5.0, 0.05) == loop.braking_excess(0.4, 0.05)
+
+
+def test_an_unknown_key_lists_the_keys_allowed() -> None:
+    with pytest.raises(ConfigError) as error:
+        speed_loop_from_dict({"model": "rate_limited", "accel": 9.0, "tau": 0.1})
+    assert str(error.value) == "speed_loop.tau must be one of the rate_limited keys: accel, max_command, got 'tau'"
