@@ -86,6 +86,40 @@ def test_the_vector_loop_moves_as_the_scalar_loop(
         assert dist[0, k] == pytest.approx(want_d, rel=1e-9, abs=1e-12)
 
 
+# (v, u, dt, tau_up, tau_down, saturation, rest_gain): where the loop's law changes, which
+# random floats almost never hit (rest, exactly 1 m/s, the 5 cm/s rest speed, a slew across it,
+# zero, a saturated start).
+EDGES = [
+    (0.0, 1.0, 0.05, 0.2, 0.05, 20.0, 1.0),
+    (0.0, -1.0, 0.05, 0.2, 0.05, 20.0, 1.0),
+    (1.0, 0.5, 0.05, 0.2, 0.05, 20.0, 1.0),
+    (1.0, 0.0, 0.05, 0.1, 0.05, 10.0, 0.5),
+    (0.0, 0.05, 0.05, 0.1, 0.05, 10.0, 0.5),
+    (1.0, 0.05, 0.05, 0.1, 0.05, 10.0, 0.5),
+    (0.05, 1.0, 0.05, 0.1, 0.05, 10.0, 0.5),
+    (-0.05, 0.0, 0.05, 0.1, 0.05, 10.0, 0.5),
+    (0.6, 0.0, 1.5, 0.1, 0.05, 0.5, 0.5),
+    (0.01, 2.06, 0.05, 0.1, 0.05, 10.0, 0.5),
+    (-0.5, 1.0, 0.05, 0.2, 0.05, 100.0, 1.0),
+    (1.0, -0.5, 0.05, 0.2, 0.05, 100.0, 1.0),
+    (-0.5, 0.5, 0.05, 0.2, 0.05, 100.0, 0.5),
+    (1.0, 3.4, 0.05, 0.3, 0.2, 7.0, 1.0),
+    (1.0, 1.0, 0.05, 0.3, 0.2, 7.0, 1.0),
+    (1.0, 2.0, 0.0, 0.3, 0.2, 7.0, 1.0),
+]
+
+
+def test_the_vector_loop_moves_as_the_scalar_loop_at_its_edges() -> None:
+    """Every edge case in one array (so they finish in different passes and the compaction
+    between passes is exercised), element by element against `FirstOrder.propagate`."""
+    cols = np.array(EDGES).T
+    v_end, dist = learning._first_order_vec(*(c.reshape(1, -1) for c in cols))
+    for k, (v, u, dt, tau_up, tau_down, sat, rest) in enumerate(EDGES):
+        want_v, want_d = FirstOrder(tau_up, tau_down, sat, rest_gain=rest).propagate(v, u, dt)
+        assert v_end[0, k] == pytest.approx(want_v, rel=1e-12, abs=1e-15), EDGES[k]
+        assert dist[0, k] == pytest.approx(want_d, rel=1e-12, abs=1e-15), EDGES[k]
+
+
 def _learner(period: float) -> learning.CarLearner:
     from f110nav import Latency, RateLimited
     from f110nav.core.odometry_noise import OdometryNoise
