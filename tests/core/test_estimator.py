@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from f110nav import Latency, MotionLimits, Navigation, Phase
 from f110nav.core.estimator import ArcEstimator, EstimatorConfig, StampClock, Verdict
 from f110nav.core.prediction import CommandHistory
-from f110nav.core.speed_loop import FirstOrder, Ideal
+from f110nav.core.speed_loop import FirstOrder, Ideal, RateLimited
 from f110nav.sim import OdometryErrors, OdometryFaults, load_car, navigation_for, run_drive
 
 LIMITS = MotionLimits(1.0, 4.0, 4.0)
@@ -343,41 +343,170 @@ def test_the_estimator_times_messages_by_its_stamp_clock_and_the_motion() -> Non
     assert clock.residual_factor < 0.2
 
 
-@pytest.mark.parametrize("ours", [True, False], ids=["our command", "someone else drives"])
-def test_the_filter_predicts_and_corrects_as_the_kalman_equations_say(ours: bool) -> None:
-    """One predict-and-correct step, against the textbook filter written out with matrices:
-    through our command and a first-order loop, F = [[1, g], [0, phi]] of the loop's
-    exponential and process noise q [[dt^3/3, dt^2/2], [dt^2/2, dt]] scaled by how much the
-    speed changes; with no command of ours in effect, the speed held and the process noise at
-    least the unknown input's (the measurements lead). Then K = P S^-1."""
-    tau, u, dt = 0.2, 0.6, 0.05  # a gentle change: the process noise below its cap
-    loop = FirstOrder(tau, tau, 100.0)
+def _step(kind: str, s0: float, v0: float, u: float, dt: float) -> tuple[float, float, float, float]:
+    """Where the car is after dt [s] from (s0, v0) under command u, and d(s, v)/d v0 (g, phi)."""
+    if kind == "someone else drives":  # no command of ours: the speed held
+        return s0 + v0 * dt, v0, dt, 1.0
+    if kind == "rate limit":  # 9 m/s^2, reaching u within the interval, then holding it
+        ramp = (u - v0) / 9.0
+        return s0 + u * dt - (u - v0) ** 2 / 18.0, u, ramp, 0.0
+    decay = math.exp(-dt / 0.2)  # a first-order loop, 0.2 s
+    return s0 + u * dt + (v0 - u) * 0.2 * (1.0 - decay), u + (v0 - u) * decay, 0.2 * (1.0 - decay), decay
+
+
+@pytest.mark.parametrize(
+    ("kind", "u"),
+    [("first order", 0.6), ("first order", 3.0), ("rate limit", 0.7), ("someone else drives", 0.6)],
+)
+def test_the_filter_predicts_and_corrects_as_the_kalman_equations_say(kind: str, u: float) -> None:
+    """Three messages, against the textbook filter written out with matrices: F = [[1, g],
+    [0, phi]] of the loop (a first-order loop's exponential, a rate limit's ramp: no speed
+    left to carry), process noise q [[dt^3/3, dt^2/2], [dt^2/2, dt]] scaled by how much the
+    speed changes (capped: a steep change, 3 m/s asked of 0.5); with no command of ours in
+    effect, the speed held and the process noise at least the unknown input's (the
+    measurements lead). Then K = P S^-1, each message's noise from its own speed."""
+    dt = 0.05
+    loop = RateLimited(9.0) if kind == "rate limit" else FirstOrder(0.2, 0.2, 100.0)
     config = EstimatorConfig(regular_stamps=False)
     est = ArcEstimator(config, loop)
     history = CommandHistory(horizon=10.0)
-    if ours:
+    if kind != "someone else drives":
         history.record(0.0, u)
-    s0, v0 = 0.1, 0.5
-    assert est.update(0.0, s0, v0, history) == Verdict.ACCEPTED
-    r = np.diag([config.position_noise**2 + (v0 * config.stamp_jitter) ** 2, est.noise.speed_var(v0)])
-    p = r.copy()  # the first message: its own noise
-    decay = math.exp(-dt / tau) if ours else 1.0
-    g = tau * (1.0 - decay) if ours else dt
-    s1, v1 = (s0 + u * dt + (v0 - u) * g, u + (v0 - u) * decay) if ours else (s0 + v0 * dt, v0)
-    f = np.array([[1.0, g], [0.0, decay]])
-    activity = min(1.0, 0.02 + abs(v1 - v0) / dt / 4.0 + abs(v1) / 4.0)
-    noise = config.process_noise**2 * activity if ours else max(config.process_noise**2 * activity, 3.0**2)
-    q = noise * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-    p = f @ p @ f.T + q
-    measured = np.array([s1 + 0.003, v1 - 0.01])  # within the gate
-    r = np.diag([config.position_noise**2 + (measured[1] * config.stamp_jitter) ** 2, est.noise.speed_var(measured[1])])
-    gain = p @ np.linalg.inv(p + r)
-    x = np.array([s1, v1]) + gain @ (measured - np.array([s1, v1]))
-    p = (np.eye(2) - gain) @ p
-    assert est.update(dt, float(measured[0]), float(measured[1]), history) == Verdict.ACCEPTED
-    got = est.estimate()
-    assert got.time == dt
-    assert got.position == pytest.approx(x[0], rel=1e-7)
-    assert got.speed == pytest.approx(x[1], rel=1e-7)
-    assert got.position_std == pytest.approx(math.sqrt(p[0, 0]), rel=1e-5)
-    assert got.speed_std == pytest.approx(math.sqrt(p[1, 1]), rel=1e-5)
+
+    def noise(speed: float) -> np.ndarray:
+        return np.diag([config.position_noise**2 + (speed * config.stamp_jitter) ** 2, est.noise.speed_var(speed)])
+
+    x, p = np.array([0.1, 0.5]), noise(0.5)
+    assert est.update(0.0, float(x[0]), float(x[1]), history) == Verdict.ACCEPTED
+    for k, (ds, dv) in enumerate([(0.003, -0.01), (-0.002, 0.02)], start=1):
+        s1, v1, g, phi = _step(kind, float(x[0]), float(x[1]), u, dt)
+        f = np.array([[1.0, g], [0.0, phi]])
+        activity = min(1.0, 0.02 + abs(v1 - x[1]) / dt / 4.0 + abs(v1) / 4.0)
+        q = config.process_noise**2 * activity
+        if kind == "someone else drives":
+            q = max(q, 3.0**2)
+        p = f @ p @ f.T + q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+        measured = np.array([s1 + ds, v1 + dv])  # within the gate
+        gain = p @ np.linalg.inv(p + noise(float(measured[1])))
+        x = np.array([s1, v1]) + gain @ (measured - np.array([s1, v1]))
+        p = (np.eye(2) - gain) @ p
+        assert est.update(k * dt, float(measured[0]), float(measured[1]), history) == Verdict.ACCEPTED
+        got = est.estimate()
+        assert got.time == k * dt
+        assert got.position == pytest.approx(x[0], rel=1e-7)
+        assert got.speed == pytest.approx(x[1], rel=1e-7, abs=1e-9)
+        # The filter linearises by a finite difference: to 1e-5 of the exact derivative.
+        assert got.position_std == pytest.approx(math.sqrt(p[0, 0]), rel=1e-4)
+        assert got.speed_std == pytest.approx(math.sqrt(p[1, 1]), rel=1e-4)
+
+
+class _Textbook:
+    """The filter of an ideal loop (the speed is the command, so F = [[1, 0], [0, 0]]) written
+    out with matrices, to hold the estimator's branches to: q is process_noise^2 x activity x
+    boost, each message's noise R from its own measured speed."""
+
+    def __init__(self, est: ArcEstimator, config: EstimatorConfig) -> None:
+        self.est, self.config = est, config
+        self.x = np.zeros(2)
+        self.p = np.zeros((2, 2))
+
+    def r(self, speed: float) -> np.ndarray:
+        jitter = self.config.stamp_jitter
+        return np.diag([self.config.position_noise**2 + (abs(speed) * jitter) ** 2, self.est.noise.speed_var(speed)])
+
+    def predict(self, u: float, dt: float, boost: float = 1.0) -> None:
+        v0, v1 = self.x[1], u
+        activity = min(1.0, 0.02 + abs(v1 - v0) / dt / 4.0 + abs(v1) / 4.0)
+        q = self.config.process_noise**2 * activity * boost
+        f = np.array([[1.0, 0.0], [0.0, 0.0]])
+        self.p = f @ self.p @ f.T + q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+        self.x = np.array([self.x[0] + u * dt, u])
+
+    def correct(self, s: float, v: float) -> None:
+        gain = self.p @ np.linalg.inv(self.p + self.r(v))
+        self.x = self.x + gain @ (np.array([s, v]) - self.x)
+        self.p = (np.eye(2) - gain) @ self.p
+
+    def spread(self, s_speed: float) -> float:
+        """The innovation's standard deviation [m] for a message reading this speed."""
+        return math.sqrt(self.p[0, 0] + self.r(s_speed)[0, 0])
+
+    def check(self) -> None:
+        got = self.est.estimate()
+        assert got.position == pytest.approx(self.x[0], rel=1e-9, abs=1e-12)
+        assert got.speed == pytest.approx(self.x[1], rel=1e-9, abs=1e-12)
+        assert got.position_std == pytest.approx(math.sqrt(self.p[0, 0]), rel=1e-6)
+        assert got.speed_std == pytest.approx(math.sqrt(self.p[1, 1]), rel=1e-6)
+
+
+def _textbook(u: float) -> tuple[ArcEstimator, _Textbook, CommandHistory]:
+    config = EstimatorConfig(regular_stamps=False)
+    est = ArcEstimator(config, Ideal())
+    history = CommandHistory(horizon=10.0)
+    history.record(0.0, u)
+    book = _Textbook(est, config)
+    assert est.update(0.0, 0.0, u, history) == Verdict.ACCEPTED
+    book.x, book.p = np.array([0.0, u]), book.r(u)
+    book.check()
+    return est, book, history
+
+
+@pytest.mark.parametrize("sigmas", [0.5, 5.0])
+def test_innovations_of_one_sign_double_the_process_noise(sigmas: float) -> None:
+    """An innovation of 5 sigma (inside the 6-sigma gate) moves the running bias to 5/4: beyond
+    one, the next prediction's process noise doubles; half a sigma leaves it as it is."""
+    dt, u = 0.05, 1.0
+    est, book, history = _textbook(u)
+    book.predict(u, dt)
+    offset = sigmas * book.spread(u)
+    assert est.update(dt, u * dt + offset, u, history) == Verdict.ACCEPTED
+    book.correct(u * dt + offset, u)
+    book.check()
+    book.predict(u, dt, boost=2.0 if sigmas > 4.0 else 1.0)
+    assert est.update(2 * dt, 2 * u * dt, u, history) == Verdict.ACCEPTED
+    book.correct(2 * u * dt, u)
+    book.check()
+
+
+@pytest.mark.parametrize("speed_miss", [1.8, 0.0])
+def test_a_sustained_disagreement_forgets_the_prior_and_follows_the_measurements(speed_miss: float) -> None:
+    """Two messages 8 cm off the model (beyond the gate, below a jump): the first is an
+    outlier; the second makes it the model's error: the position's variance becomes at least
+    the innovation squared, the speed's at least the speed's miss squared and the innovation's
+    rate squared (1.8^2 = 3.24, or 1.6^2 = 2.56 with no speed miss), their covariance none;
+    then the usual correction."""
+    dt, u = 0.05, 1.0
+    est, book, history = _textbook(u)
+    book.predict(u, dt)
+    assert est.update(dt, u * dt + 0.08, u, history) == Verdict.OUTLIER
+    book.predict(u, dt)
+    s, v = 2 * u * dt + 0.08, u + speed_miss
+    assert est.update(2 * dt, s, v, history) == Verdict.ACCEPTED
+    book.p = np.diag([max(book.p[0, 0], 0.08**2), max(book.p[1, 1], speed_miss**2, (0.08 / dt) ** 2)])
+    book.correct(s, v)
+    book.check()
+
+
+def test_coming_to_rest_forgets_the_models_position_bias() -> None:
+    """Under zero commands, at the first message that finds the car at rest, the position's
+    variance is raised to (2 cm)^2 and its covariance with the speed dropped, then corrected:
+    from here the estimate averages measurements."""
+    dt = 0.05
+    est, book, history = _textbook(0.0)
+    book.predict(0.0, dt)
+    assert est.update(dt, 0.001, 0.0, history) == Verdict.ACCEPTED
+    book.p[0, 0], book.p[0, 1], book.p[1, 0] = max(book.p[0, 0], 0.02**2), 0.0, 0.0
+    book.correct(0.001, 0.0)
+    book.check()
+
+
+def test_after_a_jump_the_next_message_is_judged_afresh() -> None:
+    """A jump (two messages 1 m off that agree) leaves no pending outliers and no disagreement
+    behind: the next message far off is a new jump's first message (not a crash on what the jump
+    left), and one beyond the gate after it is one outlier again, not a disagreement already."""
+    dt, u = 0.05, 1.0
+    est, _, history = _textbook(u)
+    assert est.update(dt, u * dt + 1.0, u, history) == Verdict.OUTLIER
+    assert est.update(2 * dt, 2 * u * dt + 1.0, u, history) == Verdict.JUMP
+    assert est.update(3 * dt, 3 * u * dt - 2.0, u, history) == Verdict.OUTLIER
+    assert est.update(4 * dt, 4 * u * dt + 0.08, u, history) == Verdict.OUTLIER
