@@ -510,3 +510,48 @@ def test_after_a_jump_the_next_message_is_judged_afresh() -> None:
     assert est.update(2 * dt, 2 * u * dt + 1.0, u, history) == Verdict.JUMP
     assert est.update(3 * dt, 3 * u * dt - 2.0, u, history) == Verdict.OUTLIER
     assert est.update(4 * dt, 4 * u * dt + 0.08, u, history) == Verdict.OUTLIER
+
+
+def test_the_stamp_clock_is_a_least_squares_fit_over_its_window() -> None:
+    """Stamps of a 25 ms clock with a fixed +-1, 0, +2 ms jitter pattern and one dropped
+    message: each smoothed time is the least-squares line t = a + b n over the last `window`
+    samples (numbered, the drop skipping a number) at this sample's number, once `warmup`
+    samples are in; before that, the stamp. The jitter it reports is the running root mean
+    square (weight 1/32) of the stamps' residuals from that fit; it counts as regular while
+    those stay under 3/4 of the intervals' deviations from the period, which run alike."""
+    period, window, warmup = 0.025, 12, 5
+    clock = StampClock(window=window, warmup=warmup)
+    pattern = [0.001, -0.001, 0.0, 0.002]
+    numbers = [n for n in range(40) if n != 17]  # message 17 was dropped
+    points: list[tuple[int, float]] = []
+    residual_sq = interval_sq = 0.0
+    last: tuple[int, float] | None = None
+    for k, n in enumerate(numbers):
+        stamp = 100.0 + n * period + pattern[k % len(pattern)]
+        got = clock.correct(stamp)
+        points = [*points, (n, stamp - 100.0)][-window:]
+        if len(points) < warmup:
+            assert got == stamp
+            continue
+        ns, ts = np.array(points, dtype=float).T
+        b, a = np.polyfit(ns, ts, 1)
+        smoothed = 100.0 + a + b * n
+        if last is not None:
+            deviation = (stamp - 100.0 - last[1]) / (n - last[0]) - b
+            interval_sq += (deviation**2 - interval_sq) / 32.0
+            residual_sq += ((stamp - smoothed) ** 2 - residual_sq) / 32.0
+        last = (n, stamp - 100.0)
+        regular = interval_sq > 0.0 and residual_sq <= 0.75 * interval_sq
+        assert clock.regular == regular
+        assert got == pytest.approx(smoothed if regular else stamp, abs=1e-12)
+        if interval_sq == 0.0:
+            assert clock.jitter is None  # no interval judged yet
+        else:
+            assert clock.jitter == pytest.approx(math.sqrt(residual_sq) if regular else 0.0, rel=1e-9)
+    # A stamp 0.6 periods late is the next sample's, early: the fit goes on with it.
+    late = 100.0 + 39.6 * period
+    clock.correct(late)
+    assert clock.jitter is not None
+    # A stamp that does not move the number on (a step back): not a steady stream; afresh.
+    assert clock.correct(late - 0.5 * period) == late - 0.5 * period
+    assert clock.jitter is None

@@ -86,8 +86,8 @@ class StampClock:
     while the samples do not; at 1 m/s, 10 ms of jitter is 10 mm of position noise. The clock
     numbers the samples (a dropped message skips a number) and fits t = a + b * n by least
     squares over the last `window` samples (running sums: O(1) per message); the fitted time
-    replaces the stamp. A stamp more than half a period off the fit restarts it, so an irregular
-    stream passes unchanged.
+    replaces the stamp. A stamp that does not move the sample number on (a repeat, a step back)
+    restarts it; an irregular stream passes unchanged (see `regular`).
 
     Stamps alone cannot tell jitter on a steady clock from exact stamps on a clock that is
     irregular within bounds (simulator.cc publishes on the first 5 ms tick more than 1/40 s after
@@ -188,9 +188,9 @@ class StampClock:
             index = last_n + 1
         else:
             a, period = self._fit
-            index = round((t - a) / period)
-            if index <= last_n or abs(t - (a + period * index)) > 0.5 * period:
-                self._reset(stamp)  # not a steady stream (now)
+            index = round((t - a) / period)  # the nearest sample number: never half a period off
+            if index <= last_n:
+                self._reset(stamp)  # a repeat or a step back: not a steady stream (now)
                 return stamp
         self._add(index, t)
         if len(self._points) > self._window:
