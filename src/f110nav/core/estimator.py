@@ -188,7 +188,7 @@ class StampClock:
             index = last_n + 1
         else:
             a, period = self._fit
-            index = round((t - a) / period)  # the nearest sample number: never half a period off
+            index = round((t - a) / period)  # the nearest sample number: never more than half a period off
             if index <= last_n:
                 self._reset(stamp)  # a repeat or a step back: not a steady stream (now)
                 return stamp
