@@ -354,56 +354,10 @@ def _step(kind: str, s0: float, v0: float, u: float, dt: float) -> tuple[float, 
     return s0 + u * dt + (v0 - u) * 0.2 * (1.0 - decay), u + (v0 - u) * decay, 0.2 * (1.0 - decay), decay
 
 
-@pytest.mark.parametrize(
-    ("kind", "u"),
-    [("first order", 0.6), ("first order", 3.0), ("rate limit", 0.7), ("someone else drives", 0.6)],
-)
-def test_the_filter_predicts_and_corrects_as_the_kalman_equations_say(kind: str, u: float) -> None:
-    """Three messages, against the textbook filter written out with matrices: F = [[1, g],
-    [0, phi]] of the loop (a first-order loop's exponential, a rate limit's ramp: no speed
-    left to carry), process noise q [[dt^3/3, dt^2/2], [dt^2/2, dt]] scaled by how much the
-    speed changes (capped: a steep change, 3 m/s asked of 0.5); with no command of ours in
-    effect, the speed held and the process noise at least the unknown input's (the
-    measurements lead). Then K = P S^-1, each message's noise from its own speed."""
-    dt = 0.05
-    loop = RateLimited(9.0) if kind == "rate limit" else FirstOrder(0.2, 0.2, 100.0)
-    config = EstimatorConfig(regular_stamps=False)
-    est = ArcEstimator(config, loop)
-    history = CommandHistory(horizon=10.0)
-    if kind != "someone else drives":
-        history.record(0.0, u)
-
-    def noise(speed: float) -> np.ndarray:
-        return np.diag([config.position_noise**2 + (speed * config.stamp_jitter) ** 2, est.noise.speed_var(speed)])
-
-    x, p = np.array([0.1, 0.5]), noise(0.5)
-    assert est.update(0.0, float(x[0]), float(x[1]), history) == Verdict.ACCEPTED
-    for k, (ds, dv) in enumerate([(0.003, -0.01), (-0.002, 0.02)], start=1):
-        s1, v1, g, phi = _step(kind, float(x[0]), float(x[1]), u, dt)
-        f = np.array([[1.0, g], [0.0, phi]])
-        activity = min(1.0, 0.02 + abs(v1 - x[1]) / dt / 4.0 + abs(v1) / 4.0)
-        q = config.process_noise**2 * activity
-        if kind == "someone else drives":
-            q = max(q, 3.0**2)
-        p = f @ p @ f.T + q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-        measured = np.array([s1 + ds, v1 + dv])  # within the gate
-        gain = p @ np.linalg.inv(p + noise(float(measured[1])))
-        x = np.array([s1, v1]) + gain @ (measured - np.array([s1, v1]))
-        p = (np.eye(2) - gain) @ p
-        assert est.update(k * dt, float(measured[0]), float(measured[1]), history) == Verdict.ACCEPTED
-        got = est.estimate()
-        assert got.time == k * dt
-        assert got.position == pytest.approx(x[0], rel=1e-7)
-        assert got.speed == pytest.approx(x[1], rel=1e-7, abs=1e-9)
-        # The filter linearises by a finite difference: to 1e-5 of the exact derivative.
-        assert got.position_std == pytest.approx(math.sqrt(p[0, 0]), rel=1e-4)
-        assert got.speed_std == pytest.approx(math.sqrt(p[1, 1]), rel=1e-4)
-
-
 class _Textbook:
-    """The filter of an ideal loop (the speed is the command, so F = [[1, 0], [0, 0]]) written
-    out with matrices, to hold the estimator's branches to: q is process_noise^2 x activity x
-    boost, each message's noise R from its own measured speed."""
+    """The filter written out with matrices, to hold the estimator to: F = [[1, g], [0, phi]]
+    (an ideal loop, whose speed is the command, by default: g = phi = 0), q = process_noise^2 x
+    activity x boost (at least `floor`), each message's noise R from its own measured speed."""
 
     def __init__(self, est: ArcEstimator, config: EstimatorConfig) -> None:
         self.est, self.config = est, config
@@ -414,13 +368,22 @@ class _Textbook:
         jitter = self.config.stamp_jitter
         return np.diag([self.config.position_noise**2 + (abs(speed) * jitter) ** 2, self.est.noise.speed_var(speed)])
 
-    def predict(self, u: float, dt: float, boost: float = 1.0) -> None:
-        v0, v1 = self.x[1], u
-        activity = min(1.0, 0.02 + abs(v1 - v0) / dt / 4.0 + abs(v1) / 4.0)
-        q = self.config.process_noise**2 * activity * boost
-        f = np.array([[1.0, 0.0], [0.0, 0.0]])
+    def predict(
+        self,
+        u: float,
+        dt: float,
+        boost: float = 1.0,
+        *,
+        step: tuple[float, float, float, float] | None = None,
+        floor: float = 0.0,
+    ) -> None:
+        """dt [s] under command u; `step`: (s1, v1, g, phi) of the loop, default the ideal one's."""
+        s1, v1, g, phi = step if step is not None else (self.x[0] + u * dt, u, 0.0, 0.0)
+        activity = min(1.0, 0.02 + abs(v1 - self.x[1]) / dt / 4.0 + abs(v1) / 4.0)
+        q = max(self.config.process_noise**2 * activity * boost, floor)
+        f = np.array([[1.0, g], [0.0, phi]])
         self.p = f @ self.p @ f.T + q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-        self.x = np.array([self.x[0] + u * dt, u])
+        self.x = np.array([s1, v1])
 
     def correct(self, s: float, v: float) -> None:
         gain = self.p @ np.linalg.inv(self.p + self.r(v))
@@ -431,12 +394,45 @@ class _Textbook:
         """The innovation's standard deviation [m] for a message reading this speed."""
         return math.sqrt(self.p[0, 0] + self.r(s_speed)[0, 0])
 
-    def check(self) -> None:
+    def check(self, *, rel: float = 1e-9, speed_abs: float = 1e-12, std_rel: float = 1e-6) -> None:
         got = self.est.estimate()
-        assert got.position == pytest.approx(self.x[0], rel=1e-9, abs=1e-12)
-        assert got.speed == pytest.approx(self.x[1], rel=1e-9, abs=1e-12)
-        assert got.position_std == pytest.approx(math.sqrt(self.p[0, 0]), rel=1e-6)
-        assert got.speed_std == pytest.approx(math.sqrt(self.p[1, 1]), rel=1e-6)
+        assert got.position == pytest.approx(self.x[0], rel=rel, abs=1e-12)
+        assert got.speed == pytest.approx(self.x[1], rel=rel, abs=speed_abs)
+        assert got.position_std == pytest.approx(math.sqrt(self.p[0, 0]), rel=std_rel)
+        assert got.speed_std == pytest.approx(math.sqrt(self.p[1, 1]), rel=std_rel)
+
+
+@pytest.mark.parametrize(
+    ("kind", "u"),
+    [("first order", 0.6), ("first order", 3.0), ("rate limit", 0.7), ("someone else drives", 0.6)],
+)
+def test_the_filter_predicts_and_corrects_as_the_kalman_equations_say(kind: str, u: float) -> None:
+    """Three messages, against the textbook filter: F of the loop (a first-order loop's
+    exponential, a rate limit's ramp: no speed left to carry), the process noise scaled by how
+    much the speed changes (capped: a steep change, 3 m/s asked of 0.5); with no command of
+    ours in effect, the speed held and the process noise at least the unknown input's (the
+    measurements lead). Then K = P S^-1, each message's noise from its own speed."""
+    dt = 0.05
+    loop = RateLimited(9.0) if kind == "rate limit" else FirstOrder(0.2, 0.2, 100.0)
+    config = EstimatorConfig(regular_stamps=False)
+    est = ArcEstimator(config, loop)
+    history = CommandHistory(horizon=10.0)
+    if kind != "someone else drives":
+        history.record(0.0, u)
+    book = _Textbook(est, config)
+    book.x, book.p = np.array([0.1, 0.5]), book.r(0.5)
+    assert est.update(0.0, 0.1, 0.5, history) == Verdict.ACCEPTED
+    floor = 3.0**2 if kind == "someone else drives" else 0.0
+    for k, (ds, dv) in enumerate([(0.003, -0.01), (-0.002, 0.02)], start=1):
+        step = _step(kind, float(book.x[0]), float(book.x[1]), u, dt)
+        book.predict(u, dt, step=step, floor=floor)
+        s, v = step[0] + ds, step[1] + dv  # within the gate
+        assert est.update(k * dt, s, v, history) == Verdict.ACCEPTED
+        book.correct(s, v)
+        assert est.estimate().time == k * dt
+        # The filter linearises by a finite difference: its state agrees to 1e-7, its
+        # variances to 1e-4.
+        book.check(rel=1e-7, speed_abs=1e-9, std_rel=1e-4)
 
 
 def _textbook(u: float) -> tuple[ArcEstimator, _Textbook, CommandHistory]:
