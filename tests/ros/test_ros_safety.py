@@ -188,9 +188,13 @@ def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Obse
         around = [(round(t - lowered, 4), round(v, 4)) for t, v, _ in drive[max(worst - 3, 0) : worst + 4]]
         assert rates[worst] <= 4.0 * 1.05, (rates[worst], around)  # times after the first change [s]
         assert abs(speeds[-1]) == 0.0
-        # Down to the new limit at the new deceleration (3 m/s^2), give or take two periods.
-        late = [(round(t - lowered, 3), v) for t, v, _ in observer.drive if t > lowered + 0.4 / 3.0 + 2.0 / RATE]
-        assert all(abs(v) <= 0.6 + 1e-6 for _, v in late), late[:8]  # float32 on the wire
+        # Down to the new limit at the new deceleration (3 m/s^2 over a 20 ms hold: 0.06 m/s a
+        # call), give or take two calls. Counted in the node's calls, not in seconds: each call
+        # steps down by one hold's deceleration, and a node busy answering the other 18 parameter
+        # sets calls late (CI: the limit reached 0.20 s after the change, two periods past 0.4/3).
+        after = [(round(t - lowered, 4), v) for t, v, _ in observer.drive if t > lowered]
+        calls = math.ceil(0.4 / (3.0 / 50)) + 2
+        assert all(abs(v) <= 0.6 + 1e-6 for _, v in after[calls:]), after[: calls + 4]  # float32 on the wire
     finally:
         print("the nav node's last status:", observer.status)  # shown with a failure
         print("the nav node printed:\n" + stop(nav))
