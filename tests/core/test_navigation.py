@@ -761,3 +761,222 @@ def test_an_adapter_that_never_calls_learn_hands_odometry_over_in_batches() -> N
     assert len(nav._unobserved) == navigation._UNOBSERVED_MAX - 1
     assert _at(nav, 0.01 * navigation._UNOBSERVED_MAX, 0.0)
     assert nav._unobserved == []
+
+
+# -- what each hold reports, and when it holds ------------------------------------------------
+def _drive_statuses(nav: Navigation, sim: CarSimulator, *, start: float, stop: float, period: float) -> list[Any]:
+    """(time [s], command, status) at every call of a drive on `sim`."""
+    trace = []
+    k = round(start / period)
+    while k * period <= stop + 1e-9:
+        now = k * period
+        sim.advance_to(now)
+        for msg in sim.take_odometry(now):
+            nav.update_odometry(**msg.kwargs())
+        command = nav.run(now)
+        sim.send(command, now)
+        trace.append((now, command, nav.status))
+        k += 1
+    return trace
+
+
+def test_a_stop_on_the_goal_waits_for_the_late_odometry_reporting_the_prediction() -> None:
+    """Odometry 0.1 s late: the prediction has the car stopped on the goal while the odometry
+    still shows it 14 mm short. The hold says so, and reports the prediction, not the odometry;
+    then the odometry confirms it and it is done, reporting the car at rest on the goal."""
+    latency = Latency(0.1, 0.0)
+    car = exact_ut().with_changes(latency=latency)
+    nav = Navigation(LIMITS, latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
+    nav.set_goal(1.0)
+    trace = _drive_statuses(nav, CarSimulator(car, seed=1, start_time=-0.2), start=-0.2, stop=2.0, period=0.05)
+    waiting = [s for _, _, s in trace if s.phase is Phase.SETTLE]
+    assert waiting and {s.reason for s in waiting} == {"stopped at the goal, waiting for odometry"}
+    assert waiting[0].measured_position < 1.0 - 0.01  # the odometry, 0.1 s behind
+    done = [s for _, _, s in trace if s.phase is Phase.DONE]
+    assert done and {s.reason for s in done} == {"at rest at the goal"}
+    for status in waiting + done:
+        assert abs(status.distance_to_go) <= nav.tolerance
+        assert status.distance_to_go == status.goal - status.predicted_position
+        assert isinstance(status.predicted_speed, float) and abs(status.predicted_speed) <= nav.rest_speed
+    assert all(c.velocity == 0.0 for _, c, s in trace if s.phase in (Phase.SETTLE, Phase.DONE))
+
+
+def test_a_car_at_rest_a_little_past_the_goal_averages_its_odometry_before_correcting() -> None:
+    """Standing 1.5 mm past the goal (tolerance 1 mm) with the estimator not yet sure of the
+    position (its std above half the tolerance): zero commands while the odometry is averaged,
+    then a correction backwards once it is sure. Raw odometry is taken as sure at once."""
+
+    def stand(estimated: bool) -> list[tuple[DriveCommand, Any]]:
+        nav = ut_nav(adapt=False) if estimated else ut_nav(adapt=False, estimator=None)
+        nav.set_goal(-0.0015)  # from the first message's position
+        calls = []
+        for k in range(12):
+            assert nav.update_odometry(**ODOM, stamp=0.05 * k, received=0.05 * k)
+            calls.append((nav.run(0.05 * k), nav.status))
+        return calls
+
+    calls = stand(estimated=True)
+    waited = [s for _, s in calls if s.reason == "at rest: averaging odometry before a correction"]
+    assert len(waited) >= 3
+    assert [s.phase for _, s in calls[: len(waited)]] == [Phase.SETTLE] * len(waited)  # first, and in a row
+    assert all(c.velocity == 0.0 for c, _ in calls[: len(waited)])
+    assert all(s.distance_to_go == pytest.approx(-0.0015, abs=1e-9) and s.predicted_speed == 0.0 for s in waited)
+    assert calls[len(waited)][0].velocity < 0.0  # then sure: back onto the goal
+    assert stand(estimated=False)[0][0].velocity < 0.0
+
+
+@pytest.mark.parametrize("push", [0.05, 0.01])
+def test_a_car_pushed_after_done_returns_only_beyond_the_rearm_distance(push: float) -> None:
+    """Done, then someone pushes the car `push` [m] on: beyond rearm_distance (0.02 m) it
+    drives back onto the goal; within it, it stays done and still."""
+    car = exact_ut()
+    sim = CarSimulator(car, seed=3, start_time=-0.2)
+    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
+    nav.set_goal(1.0)
+    loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
+    assert nav.done
+    t = 2.05
+    for speed, until in ((0.2, 2.0 + push / 0.2), (0.0, 3.0)):  # someone else drives; nav listens
+        while t <= until + 1e-9:
+            sim.advance_to(t)
+            for msg in sim.take_odometry(t):
+                assert nav.update_odometry(**msg.kwargs(), received=t)
+            sim.send(DriveCommand(speed, 0.0), t)
+            t = round(t + 0.05, 10)
+    assert abs(sim.travel - 1.0 - push) <= 1e-3
+    commands = loop(nav, sim, start=3.0, stop=6.0, period=0.05)
+    assert nav.done
+    if push > nav.rearm_distance:
+        assert min(c.velocity for _, c in commands) < 0.0 and abs(sim.travel - 1.0) <= nav.tolerance
+    else:
+        assert all(c.velocity == 0.0 for _, c in commands) and abs(sim.travel - 1.0 - push) <= 1e-3
+
+
+def test_a_non_finite_command_is_never_sent(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Defensive: should the loop model ever return nan, the car gets a zero with the reason,
+    and the status still reports the prediction (the car cruising at the speed limit)."""
+    from f110nav.core.speed_loop import RateLimited
+
+    car = exact_ut()
+    sim = CarSimulator(car, seed=3, start_time=-0.2)
+    nav = Navigation(LIMITS, Latency(0.0, 0.05), 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
+    nav.set_goal(3.0)
+    loop(nav, sim, start=-0.2, stop=0.8, period=0.05)
+    assert nav.status.phase is Phase.CRUISE
+    monkeypatch.setattr(RateLimited, "command_for", lambda *_args: math.nan)
+    sim.advance_to(0.85)
+    for msg in sim.take_odometry(0.85):
+        nav.update_odometry(**msg.kwargs())
+    assert nav.run(0.85) == DriveCommand(0.0, 0.0)
+    status = nav.status
+    assert (status.phase, status.reason) == (Phase.STALE, "internal error: non-finite command")
+    assert status.predicted_speed == pytest.approx(1.0)
+    # 50 ms of actuation latency ahead of the odometry: the prediction, not the measurement.
+    assert status.predicted_position - status.measured_position == pytest.approx(0.05, abs=1e-6)
+
+
+def test_a_call_bunched_after_the_last_steps_by_the_time_between_them() -> None:
+    """A busy executor calls 5 ms after the last call of a 40 Hz loop: the target moves on by
+    5 ms of acceleration, not a whole period's, and the ramp goes on as if the call had not
+    been there (every target 4 m/s^2 from the start, the limit reached on time)."""
+    car = exact_ut()
+    sim = CarSimulator(car, seed=3, start_time=-0.2)
+    nav = Navigation(LIMITS, car.latency, 40.0, speed_loop=car.controller_speed_loop(), adapt=False)
+    nav.set_goal(2.0)
+    times = [-0.2 + 0.025 * k for k in range(14)]
+    times.insert(6, times[5] + 0.005)
+    targets = []
+    for now in times:
+        sim.advance_to(now)
+        for msg in sim.take_odometry(now):
+            nav.update_odometry(**msg.kwargs())
+        command = nav.run(now)
+        sim.send(command, now)
+        targets.append(nav.status.target_speed)
+    # Each target holds until a period after its call: 4 m/s^2 up to that moment.
+    assert targets == pytest.approx([min(4.0 * (now + 0.2 + 0.025), 1.0) for now in times], abs=1e-9)
+
+
+def test_run_calls_further_apart_than_the_command_timeout_are_warned_about_once(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    nav = Navigation(LIMITS, control_rate=20.0, command_timeout=0.1)
+    with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
+        for now in (0.0, 0.05, 0.15, 0.2):  # 0.1 s apart: the timeout itself, not beyond it
+            nav.run(now)
+        assert not caplog.records
+        nav.run(0.45)
+        nav.run(0.5)
+        nav.run(1.0)
+    assert [r.getMessage() for r in caplog.records] == [
+        "run() calls 0.250 s apart: longer than the car's command timeout (0.1 s), it stops between them"
+    ]
+
+
+def test_a_control_period_as_long_as_the_command_timeout_is_refused() -> None:
+    with pytest.raises(ConfigError) as refused:
+        Navigation(LIMITS, control_rate=25.0, command_timeout=0.04)
+    assert refused.value.field == "control_rate"
+    assert "outlasts the car's command timeout of 0.04 s" in str(refused.value)
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"limits": 1.0}, "limits must be a MotionLimits, got 1.0"),
+        ({"latency": 0.1}, "latency must be a Latency, got 0.1"),
+        ({"speed_loop": "esc"}, "speed_loop must be a SpeedLoop (Ideal, RateLimited or FirstOrder), got 'esc'"),
+        ({"estimator": True}, "estimator must be an EstimatorConfig or None (raw odometry), got True"),
+    ],
+)
+def test_a_wrong_kind_of_object_is_refused_naming_the_argument_and_the_kind(
+    settings: dict[str, Any], message: str
+) -> None:
+    field, value = next(iter(settings.items()))
+    with pytest.raises(ConfigError) as refused:
+        Navigation(**({"limits": LIMITS} | settings))  # type: ignore[arg-type]
+    assert (str(refused.value), refused.value.field, refused.value.value) == (message, field, value)
+
+
+def test_run_refuses_a_time_that_is_not_a_finite_number_in_seconds() -> None:
+    with pytest.raises(ConfigError) as refused:
+        ut_nav().run(now=math.nan)
+    assert str(refused.value) == "now must be a finite number in (-inf, inf) s, got nan"
+
+
+def test_the_defaults() -> None:
+    """What a user gets without saying: 20 Hz, 1 mm, 0.25 s, 1 cm/s, 2 cm, learning on."""
+    nav = Navigation(LIMITS)
+    got = (nav.control_rate, nav.tolerance, nav.odom_timeout, nav.rest_speed, nav.rearm_distance, nav.adapt)
+    assert got == (20.0, 0.001, 0.25, 0.01, 0.02, True)
+    assert (nav.odometry_scale, nav.max_stamp_lead, nav.command_timeout, nav.latency) == (1.0, 0.1, None, Latency())
+
+
+@pytest.mark.parametrize("received", [True, False])
+def test_stale_odometry_says_how_old_and_by_which_clock(received: bool) -> None:
+    """Stamps 0.09 s ahead of the calls (within the 0.1 s bound), then nothing: stale by
+    arrival 0.25 s after the last message arrived, told when it arrived or not (then it
+    arrived at the next call). Stamps that are old say so."""
+    nav = ut_nav(odom_timeout=0.25)
+    nav.set_goal(1.0)
+    for k in range(5):
+        now = 0.05 * k
+        assert nav.update_odometry(**ODOM, stamp=now + 0.09, received=now if received else None)
+        nav.run(now)
+    nav.run(0.2 + 0.25)
+    assert nav.status.phase is not Phase.STALE
+    nav.run(0.2 + 0.26)
+    assert (nav.status.phase, nav.status.reason) == (
+        Phase.STALE, "odometry is 0.260 s old by arrival (its stamps are no guide) (timeout 0.25 s)",
+    )  # fmt: skip
+    nav = ut_nav(odom_timeout=0.25)
+    assert nav.update_odometry(**ODOM, stamp=0.0, received=0.05)
+    nav.run(0.3)
+    assert (nav.status.phase, nav.status.reason) == (Phase.STALE, "odometry is 0.300 s old (timeout 0.25 s)")
+
+
+def test_fresh_odometry_without_a_goal_is_idle() -> None:
+    nav = ut_nav()
+    assert nav.update_odometry(**ODOM, stamp=0.0, received=0.0)
+    assert nav.run(0.05) == DriveCommand(0.0, 0.0)
+    assert (nav.status.phase, nav.status.reason) == (Phase.IDLE, "no goal")
