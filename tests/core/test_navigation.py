@@ -405,7 +405,8 @@ def test_the_limit_cycle_guard_reports_each_step_of_its_correction(
     assert last_wait in [reason for phase, reason in steps if phase == "settle"]
     assert steps[-1] == ("done", "at rest at the goal")
     travel = np.asarray(result.control.true_travel)
-    for i in waits + corrections:
+    after = [i for i in range(latched + 1, len(steps)) if steps[i][0] in ("settle", "correct", "done")]
+    for i in after:  # every wait, confirmation, correction and the end report the prediction
         status = log.seen[i]
         assert status.distance_to_go == pytest.approx(0.4 - status.predicted_position, abs=1e-9)
         assert abs(status.predicted_position - travel[i - first]) <= 0.01  # where the car is, within its last moves
@@ -980,3 +981,73 @@ def test_fresh_odometry_without_a_goal_is_idle() -> None:
     assert nav.update_odometry(**ODOM, stamp=0.0, received=0.0)
     assert nav.run(0.05) == DriveCommand(0.0, 0.0)
     assert (nav.status.phase, nav.status.reason) == (Phase.IDLE, "no goal")
+
+
+def test_goals_out_of_range_are_refused_with_the_range_and_unit() -> None:
+    with pytest.raises(ConfigError) as far:
+        ut_nav().set_goal(20_000.0)
+    assert str(far.value) == "distance must be a finite number in [-10000, 10000] m, got 20000.0"
+    with pytest.raises(ConfigError) as tight:
+        Navigation(MotionLimits(1.0, 4.0, 4.0, max_curvature=1.0)).set_goal(1.0, 2.0)
+    assert str(tight.value) == "curvature must be a finite number in [-1, 1] 1/m, got 2.0"
+
+
+# -- the rest window's statistics, against numpy on the samples themselves ---------------------
+@pytest.mark.parametrize("seed", range(6))
+def test_the_rest_windows_errors_are_the_textbook_standard_errors(seed: int) -> None:
+    """rest_mean_error: the samples' std (n - 1) inflated by 1 + 2 / sqrt(n), over sqrt(n); inf
+    below four samples. creep_error: the fitted slope's standard error (residuals about the
+    line, n - 2, at least 1) times the span, inflated the same way."""
+    from f110nav.core.navigation import creep_error, rest_mean_error
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 41))
+    times = np.sort(rng.uniform(0.0, 2.0, n))
+    positions = 1.0 + rng.normal(0.0, 0.002, n) + rng.uniform(-0.003, 0.003) * times
+    sums = _rest_sums(times, positions)
+    inflate = 1.0 + 2.0 / math.sqrt(n)
+    if n < 4:
+        assert rest_mean_error(*sums) == math.inf
+    else:
+        expected = positions.std(ddof=1) * inflate / math.sqrt(n)
+        assert rest_mean_error(*sums) == pytest.approx(expected, rel=1e-6)
+    t = times - times[0]
+    slope, intercept = np.polyfit(t, positions, 1)
+    residuals = positions - (slope * t + intercept)
+    sxx = float(((t - t.mean()) ** 2).sum())
+    slope_error = math.sqrt(float((residuals**2).sum()) / max(n - 2, 1) / sxx)
+    span = 0.7
+    got = creep_error(sums[0], sums[2] - sums[1] ** 2 / n, sums[3], sums[4], float(slope), span)
+    assert got == pytest.approx(slope_error * span * inflate, rel=1e-5)
+
+
+@pytest.mark.parametrize(("creep", "confirmed"), [(0.24, True), (0.26, False), (-0.26, False)])
+def test_a_noiseless_creep_is_refused_beyond_a_quarter_of_the_tolerance_across_the_window(
+    creep: float, confirmed: bool
+) -> None:
+    """No noise, the mean on the goal: only the creep across the window decides, its length
+    from the spread of the times (2 sqrt(3) standard deviations: the whole window for evenly
+    spaced samples, a little more for few)."""
+    from f110nav.core.navigation import rest_confirms
+
+    times = np.arange(20) * 0.025
+    span = 2.0 * math.sqrt(3.0) * times.std()
+    positions = 2.0 + creep * 0.001 / span * (times - times.mean())
+    assert rest_confirms(*_rest_sums(times, positions), goal=2.0, tolerance=0.001) is confirmed
+
+
+def test_a_rest_window_is_judged_by_its_mean_and_how_well_it_is_known() -> None:
+    """Mean 0.8 mm from the goal (tolerance 1 mm) and known to 0.3 mm: confirmed; 1.2 mm
+    off, or known only to 0.6 mm (over half the tolerance): not; samples all at one instant
+    show no creep."""
+    from f110nav.core.navigation import rest_confirms, rest_mean_error
+
+    times = np.arange(16) * 0.025
+    noise = np.tile([1.0, -1.0], 8)  # std ~1.03, no slope to speak of: creep well inside
+    for offset, std, confirmed in ((0.0008, 0.0003, True), (0.0012, 0.0003, False), (0.0, 0.0006, False)):
+        positions = 2.0 + offset + noise * std * math.sqrt(16) / (1.0 + 2.0 / 4.0) / 1.0328
+        sums = _rest_sums(times, positions)
+        assert rest_mean_error(*sums) == pytest.approx(std, rel=0.01)
+        assert rest_confirms(*sums, goal=2.0, tolerance=0.001) is confirmed, (offset, std)
+    same = _rest_sums(np.zeros(5), np.full(5, 2.0005))
+    assert rest_confirms(*same, goal=2.0, tolerance=0.001)
