@@ -267,6 +267,32 @@ def test_open_loop_corrections_land_on_the_model_exactly(speed_loop: Any, distan
     assert moved + rolls_on == pytest.approx(distance, abs=1e-5)
 
 
+@pytest.mark.parametrize("speed_loop", [None, FirstOrder(tau_up=0.15, tau_down=0.1, saturation=6.0)])
+@pytest.mark.parametrize("distance", [1.0, -0.01])
+@pytest.mark.parametrize(
+    ("calls", "holds"), [((0.0, 0.06, 0.1, 0.16, 0.2, 0.26), (0.04, 0.06)), ((0.0, 0.06, 0.1, 0.16, 0.2), (0.06, 0.04))]
+)
+def test_open_loop_corrections_are_timed_as_the_calls_alternate(
+    speed_loop: Any, distance: float, calls: tuple[float, ...], holds: tuple[float, float]
+) -> None:
+    """Calls 60 / 40 ms apart at 20 Hz: the move is planned for the holds it will get, the
+    next one first, and played so it lands on its distance within 0.25 mm (0.18 mm at worst
+    here: its braking is planned a nominal period at a time). Planned for even 50 ms holds and
+    played as they come, it missed by up to 0.9 mm (rate-limited) and 3.8 mm (first order)."""
+    from collections import deque
+
+    nav = Navigation(MotionLimits(2.0, 3.0, 3.0), control_rate=20.0, speed_loop=speed_loop, estimator=None)
+    nav._calls = deque(calls, maxlen=nav._calls.maxlen)
+    commands = list(nav._open_loop_move(distance, 0.0))
+    assert commands and commands[-1] == 0.0
+    speed, moved = 0.0, 0.0
+    for k, command in enumerate(commands):
+        speed, step = nav.speed_loop.propagate(speed, command, holds[k % 2])
+        moved += step
+    moved += nav.speed_loop.propagate(speed, 0.0, 100.0)[1]
+    assert moved == pytest.approx(distance, abs=0.25e-3)
+
+
 def test_the_guards_correction_is_planned_one_command_per_call(monkeypatch: pytest.MonkeyPatch) -> None:
     """At 1 kHz an open-loop move is 1200 commands: planned whole in one `run` it stalled the
     node 30 ms. It is planned as it is played, and it is the very same move."""
@@ -683,20 +709,41 @@ def test_odometry_goes_stale_by_its_arrival_time() -> None:
 
 def test_the_status_reports_positions_from_where_the_goal_was_set() -> None:
     """NavStatus after a second goal, set where the first ended: positions count from there,
-    the distance to go from the prediction, the curvature, the jumps and what was learned."""
+    the distance to go from the prediction, the curvature, the jumps and what was learned;
+    and the estimate moved with the coordinate, so the second drive sees no jump."""
     car = exact_ut()
+    sim = CarSimulator(car, seed=1, start_time=-0.2)
     nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=True)
-    assert nav.run(0.0).velocity == 0.0 and nav.status.measured_position == 0.0  # nothing known yet
-    run_drive(nav, car, distance=0.6, limits=LIMITS, control_rate=20.0)
+    assert nav.run(-0.25).velocity == 0.0 and nav.status.measured_position == 0.0  # nothing known yet
+    nav.set_goal(0.6)
+    loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
     assert nav.done
     nav.set_goal(-0.4, 0.5)
-    nav.run(nav._clock + 0.05)
+    nav.run(2.05)  # before the next odometry message
     status = nav.status
     assert (status.goal, status.curvature, status.done, status.jumps) == (-0.4, 0.5, False, 0)
     assert abs(status.measured_position) <= 1e-3 and abs(status.predicted_position) <= 1e-3
     assert status.distance_to_go == pytest.approx(status.goal - status.predicted_position, abs=1e-12)
-    assert status.odometry_position == nav._raw
+    assert status.odometry_position == 0.0
     assert status.learned is not None and status.learned.samples > 0
+    loop(nav, sim, start=2.1, stop=5.0, period=0.05)
+    assert nav.done and nav.status.jumps == 0 and nav.status.rejected_odometry == 0
+    assert abs(sim.travel - 0.2) <= nav.tolerance
+    assert nav.status.odometry_position == pytest.approx(-0.4, abs=nav.tolerance)
+
+
+def test_a_new_goal_within_the_rearm_distance_is_driven_not_done_at_once() -> None:
+    car = exact_ut()
+    sim = CarSimulator(car, seed=2, start_time=-0.2)
+    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
+    nav.set_goal(0.5)
+    loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
+    assert nav.done
+    nav.set_goal(0.01)  # within rearm_distance (2 cm) of where the car stands
+    assert not nav.done
+    commands = loop(nav, sim, start=2.05, stop=3.5, period=0.05)
+    assert commands[0][1].velocity > 0.0 and nav.done
+    assert abs(sim.travel - 0.51) <= nav.tolerance
 
 
 def test_the_limit_cycle_guard_latches_on_the_fourth_reversal(caplog: pytest.LogCaptureFixture) -> None:
