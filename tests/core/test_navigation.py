@@ -497,7 +497,14 @@ def test_a_new_controller_reports_no_goal_then_no_odometry() -> None:
     numbers += [status.predicted_speed, status.distance_to_go, status.target_speed, status.odometry_position]
     assert numbers == [0.0] * 8 and status.learned is None and not nav.done
     assert nav.run(0.0) == DriveCommand(0.0, 0.0)
-    assert (nav.status.phase, nav.status.reason) == (Phase.NO_ODOMETRY, "no odometry received yet")
+    status = nav.status
+    assert (status.phase, status.reason) == (Phase.NO_ODOMETRY, "no odometry received yet")
+    numbers = [status.goal, status.measured_position, status.predicted_position, status.distance_to_go]
+    assert [*numbers, status.odometry_position] == [0.0] * 5  # nothing known: nothing made up
+    nav.override_sent(0.0)  # a safety layer's zero before any command: nothing to learn from
+    nav.set_goal(0.3)
+    assert nav.update_odometry(**ODOM, stamp=0.05, received=0.05)
+    assert nav.run(0.05).velocity > 0.0
 
 
 @pytest.mark.parametrize("estimator", [True, False])
@@ -837,6 +844,7 @@ def test_a_stop_on_the_goal_waits_for_the_late_odometry_reporting_the_prediction
     nav = Navigation(LIMITS, latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
     nav.set_goal(1.0)
     trace = _drive_statuses(nav, CarSimulator(car, seed=1, start_time=-0.2), start=-0.2, stop=2.0, period=0.05)
+    assert {s.reason for _, _, s in trace if s.phase in (Phase.ACCELERATE, Phase.CRUISE, Phase.BRAKE)} == {""}
     waiting = [s for _, _, s in trace if s.phase is Phase.SETTLE]
     assert waiting and {s.reason for s in waiting} == {"stopped at the goal, waiting for odometry"}
     assert waiting[0].measured_position < 1.0 - 0.01  # the odometry, 0.1 s behind

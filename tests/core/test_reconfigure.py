@@ -117,7 +117,15 @@ def test_a_bad_value_mid_drive_is_refused_and_changes_nothing() -> None:
         nav.reconfigure(tolerance=-1.0)
     with pytest.raises(ConfigError, match="control_rate"):
         nav.reconfigure(control_rate=0.0)
+    bad: list[dict[str, Any]] = [{"speed_loop": "esc"}, {"latency": 0.1}, {"odom_timeout": 0.0}]
+    for change in bad:
+        with pytest.raises(ConfigError) as refused:
+            nav.reconfigure(**change)
+        assert refused.value.field == next(iter(change))
     assert nav.limits == LIMITS and nav.tolerance == 0.001 and nav.control_rate == RATE
+    assert nav.speed_loop == car.controller_speed_loop() and nav.latency == Latency() and nav.odom_timeout == 0.25
+    nav.reconfigure(tolerance=0.05)  # above the rearm distance (2 cm): that follows it
+    assert (nav.tolerance, nav.rearm_distance) == (0.05, 0.05)
     timed = Navigation(LIMITS, Latency(), RATE, command_timeout=0.5)  # the car's own timeout
     with pytest.raises(ConfigError, match=r"control_rate .*outlasts the car's command timeout of 0\.5 s"):
         timed.reconfigure(control_rate=1.5)
@@ -210,5 +218,6 @@ def test_a_goal_turning_exactly_as_tight_as_the_new_limit_is_kept() -> None:
     with pytest.raises(ConfigError) as refused:
         nav.reconfigure(limits=replace(LIMITS, max_curvature=0.79))
     text = str(refused.value)
-    assert "max_curvature" in text and "at least 0.8 1/m while the goal in progress turns that tight" in text
+    assert refused.value.field == "max_curvature"
+    assert "at least 0.8 1/m while the goal in progress turns that tight" in text
     assert "0.79" in text
