@@ -1106,3 +1106,51 @@ def test_a_rest_window_is_judged_by_its_mean_and_how_well_it_is_known() -> None:
         assert rest_confirms(*sums, goal=2.0, tolerance=0.001) is confirmed, (offset, std)
     same = _rest_sums(np.zeros(5), np.full(5, 2.0005))
     assert rest_confirms(*same, goal=2.0, tolerance=0.001)
+
+
+def test_a_learned_model_is_adopted_at_rest_and_mid_drive_only_when_it_is_worth_it() -> None:
+    """`_sync_model`: at rest any new model is taken (the estimator restarts with it, keeping
+    the stamp clock fitted so far); under an open-loop correction never; driving, only a model
+    that explains the car clearly better than the told one; mid-braking, only one that needs
+    more room to stop (over 2 %) or one that explains a braking the model in use misses by far."""
+    from f110nav.core.navigation import NavStatus
+    from f110nav.core.speed_loop import RateLimited
+
+    class Fitted(HeldLearner):
+        def __init__(self, loop: Any, score_told: float, misses: dict[Any, float]) -> None:
+            super().__init__(loop, confirmed=True)
+            self.score_told, self._misses = score_told, misses
+
+        def model(self) -> Any:
+            return self
+
+        def misses(self, loop: object) -> float:
+            return self._misses.get(loop, 0.0)
+
+    told = RateLimited(9.0)
+
+    def adopts(phase: Phase, new: Any, *, score_told: float = 0.0, miss_told: float = 0.0, miss_new: float = 0) -> bool:
+        nav = Navigation(LIMITS, Latency(0.02, 0.02), 20.0, speed_loop=told)
+        for k in range(6):  # a stamp clock with something fitted
+            nav.update_odometry(**ODOM, stamp=0.05 * k, received=0.05 * k)
+        nav._learner = Fitted(new, score_told, {told: miss_told, new: miss_new})  # type: ignore[assignment]
+        nav._status = NavStatus(phase, "", 1.0, 0.0, 0.0, 0.0, 1.0, 0.5, 1.0, False, 0)
+        estimator = nav._estimator
+        assert estimator is not None
+        changed = nav._sync_model()
+        assert changed == (nav._loop is new)
+        if changed:
+            assert nav._plan.loop is new and nav._estimator is not estimator
+            assert nav._estimator is not None and nav._estimator.clock is estimator.clock
+        else:
+            assert nav._loop is told and nav._estimator is estimator
+        return changed
+
+    slow = RateLimited(3.0)  # brakes at 3 of 4 m/s^2: a third more room
+    assert adopts(Phase.DONE, slow) and adopts(Phase.IDLE, RateLimited(8.0))
+    assert not adopts(Phase.CORRECT, slow, score_told=1e9)
+    assert not adopts(Phase.CRUISE, slow, score_told=49.0) and adopts(Phase.CRUISE, slow, score_told=51.0)
+    assert adopts(Phase.BRAKE, slow, score_told=51.0)
+    assert not adopts(Phase.BRAKE, RateLimited(8.0), score_told=51.0, miss_told=15.0)  # the same room
+    assert adopts(Phase.BRAKE, RateLimited(8.0), score_told=51.0, miss_told=17.0, miss_new=4.0)
+    assert not adopts(Phase.BRAKE, RateLimited(8.0), score_told=51.0, miss_told=17.0, miss_new=4.5)
