@@ -500,7 +500,8 @@ def test_a_new_controller_reports_no_goal_then_no_odometry() -> None:
     status = nav.status
     assert (status.phase, status.reason) == (Phase.NO_ODOMETRY, "no odometry received yet")
     numbers = [status.goal, status.measured_position, status.predicted_position, status.distance_to_go]
-    assert [*numbers, status.odometry_position] == [0.0] * 5  # nothing known: nothing made up
+    numbers += [status.predicted_speed, status.target_speed, status.odometry_position]
+    assert numbers == [0.0] * 7  # nothing known: nothing made up
     nav.override_sent(0.0)  # a safety layer's zero before any command: nothing to learn from
     nav.set_goal(0.3)
     assert nav.update_odometry(**ODOM, stamp=0.05, received=0.05)
@@ -1154,3 +1155,56 @@ def test_a_learned_model_is_adopted_at_rest_and_mid_drive_only_when_it_is_worth_
     assert not adopts(Phase.BRAKE, RateLimited(8.0), score_told=51.0, miss_told=15.0)  # the same room
     assert adopts(Phase.BRAKE, RateLimited(8.0), score_told=51.0, miss_told=17.0, miss_new=4.0)
     assert not adopts(Phase.BRAKE, RateLimited(8.0), score_told=51.0, miss_told=17.0, miss_new=4.5)
+
+
+def test_future_stamped_odometry_is_counted_each_time_and_noted() -> None:
+    nav = ut_nav()
+    nav.set_goal(1.0)
+    assert nav.update_odometry(**ODOM, stamp=0.0, received=0.0)
+    nav.run(0.0)
+    for stamp in (0.2, 0.3):  # 0.15 s and more ahead of their arrival (bound 0.1 s)
+        assert not nav.update_odometry(**ODOM, stamp=stamp, received=0.05)
+    nav.run(0.05)
+    assert (nav.status.rejected_odometry, nav.status.reason) == (2, "future-stamped odometry refused")
+
+
+def test_the_rest_window_keeps_the_sums_of_its_samples_from_its_first_time() -> None:
+    from f110nav.core.navigation import _RestWindow
+
+    rng = np.random.default_rng(4)
+    times = 7.0 + np.cumsum(rng.uniform(0.02, 0.03, 12))
+    positions = 1.0 + rng.normal(0.0, 0.001, 12)
+    window = _RestWindow()
+    for t, s in zip(times, positions, strict=True):
+        window.add(float(t), float(s))
+    assert window.samples == 12
+    assert window._sums == pytest.approx(_rest_sums(times, positions), rel=1e-12)
+
+
+def test_a_car_is_settled_only_once_its_loop_rolls_it_no_further_than_a_hundredth_of_the_tolerance() -> None:
+    lagging = Navigation(LIMITS, speed_loop=FirstOrder(0.2, 0.2, 6.0), estimator=None)  # rolls on v * 0.2 s
+    assert lagging._settled(0.0) and lagging._settled(0.04e-3)  # 8 um, 1 % of 1 mm: 10 um
+    assert not lagging._settled(0.06e-3) and not lagging._settled(-2.5e-3)
+
+
+def test_the_raw_odometry_is_timed_with_the_learned_dead_time_too() -> None:
+    nav = Navigation(LIMITS, Latency(0.03, 0.02), 20.0, estimator=None)
+    assert nav.update_odometry(**ODOM, stamp=1.0, received=1.0)
+    nav._offset = 0.015  # learned: 15 ms more dead time than told
+    assert nav._measurement()[0] == pytest.approx(1.0 - 0.03 - 0.015, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("speed", "target", "phase"),
+    [
+        (0.0, 0.5, Phase.ACCELERATE), (0.5, 0.6, Phase.ACCELERATE), (-0.5, -0.6, Phase.ACCELERATE),
+        (0.5, 0.4, Phase.BRAKE), (0.5, -0.1, Phase.BRAKE), (-0.5, 0.0, Phase.BRAKE),
+        (1.0, 1.0, Phase.CRUISE), (1.0, 1.0 + 1e-10, Phase.CRUISE), (0.0, 0.0, Phase.CRUISE),
+    ],
+)  # fmt: skip
+def test_the_phase_says_whether_the_target_speeds_up_slows_down_or_holds(
+    speed: float, target: float, phase: Phase
+) -> None:
+    from f110nav.core.navigation import _phase
+
+    assert _phase(speed, target) is phase
