@@ -1208,3 +1208,35 @@ def test_the_phase_says_whether_the_target_speeds_up_slows_down_or_holds(
     from f110nav.core.navigation import _phase
 
     assert _phase(speed, target) is phase
+
+
+def test_speeding_up_leads_through_the_learners_lead_loop_and_braking_through_the_model_in_use() -> None:
+    """A command that speeds the car up is led through `lead_loop` (here a first-order loop the
+    learner might fear the car is), one that slows it down through the model in use: less lead
+    braking would overshoot. From rest counts as speeding up."""
+    from f110nav.core.speed_loop import SpeedLoop
+
+    class Leading(HeldLearner):
+        def __init__(self, loop: SpeedLoop, lead: SpeedLoop) -> None:
+            super().__init__(loop, confirmed=True)
+            self._lead = lead
+
+        def lead_loop(self, in_use: SpeedLoop, *, known: bool, current: bool) -> SpeedLoop:
+            return self._lead
+
+    car = exact_ut()
+    told, lead = car.controller_speed_loop(), FirstOrder(0.1, 0.1, 30.0)
+    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=told)
+    nav._learner = Leading(told, lead)  # type: ignore[assignment]
+    nav.set_goal(1.0)
+    trace = _drive_statuses(nav, CarSimulator(car, seed=3, start_time=-0.2), start=-0.2, stop=1.5, period=0.05)
+    assert trace[0][2].predicted_speed == 0.0 and trace[0][2].phase is Phase.ACCELERATE
+    led = {Phase.ACCELERATE: lead, Phase.BRAKE: told, Phase.CRUISE: told}
+    for phase, loop_used in led.items():
+        calls = [(c, s) for _, c, s in trace if s.phase is phase]
+        assert calls, phase
+        for command, status in calls:
+            expected = loop_used.command_for(status.predicted_speed, status.target_speed, 0.05)
+            assert command.velocity == pytest.approx(expected, abs=1e-12), (phase, status)
+    braking = [(c, s) for _, c, s in trace if s.phase is Phase.BRAKE and s.target_speed > 0.0]
+    assert any(lead.command_for(s.predicted_speed, s.target_speed, 0.05) != c.velocity for c, s in braking)
