@@ -1240,3 +1240,37 @@ def test_speeding_up_leads_through_the_learners_lead_loop_and_braking_through_th
             assert command.velocity == pytest.approx(expected, abs=1e-12), (phase, status)
     braking = [(c, s) for _, c, s in trace if s.phase is Phase.BRAKE and s.target_speed > 0.0]
     assert any(lead.command_for(s.predicted_speed, s.target_speed, 0.05) != c.velocity for c, s in braking)
+
+
+def test_an_outlier_across_the_circle_leaves_the_arc_unwrapped_where_it_was() -> None:
+    """On an arc of 1 m radius, one pose a little more than half a turn on: refused as an
+    outlier, and only evaluated, not committed. Committed, the next good pose unwrapped a whole
+    turn back (2 pi m) and the arc was re-anchored."""
+    car = exact_ut()
+    limits = MotionLimits(1.0, 4.0, 4.0, max_curvature=1.0)
+
+    def drive(inject: bool) -> tuple[list[tuple[float, DriveCommand]], Navigation]:
+        sim = CarSimulator(car, seed=5, start_time=-0.2)
+        nav = Navigation(limits, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
+        nav.set_goal(1.5, 1.0)
+        injected: list[bool] = []
+
+        def across(msg: OdometryMsg) -> list[OdometryMsg]:
+            if not inject or msg.stamp <= 0.5 or injected:
+                return [msg]
+            injected.append(True)
+            (x, y), heading = msg.loc, msg.angle
+            cx, cy = x - math.sin(heading), y + math.cos(heading)  # the centre, 1 m to the left
+            phi = heading + math.pi / 2 + 0.02  # from the centre: half a turn and 0.02 rad on
+            far = OdometryMsg(
+                (cx + math.cos(phi), cy + math.sin(phi)), heading + math.pi + 0.02, msg.vel, 0.0, msg.stamp + 1e-3
+            )
+            return [msg, far]
+
+        return loop(nav, sim, start=-0.2, stop=3.0, period=0.05, odometry=across), nav
+
+    dirty, nav = drive(inject=True)
+    clean, _ = drive(inject=False)
+    assert (nav.status.rejected_odometry, nav.status.jumps, nav.done) == (1, 0, True)
+    assert [t for t, _ in dirty] == [t for t, _ in clean]
+    assert max(abs(a.velocity - b.velocity) for (_, a), (_, b) in zip(dirty, clean, strict=True)) <= 1e-12
