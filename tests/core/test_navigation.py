@@ -293,6 +293,16 @@ def test_open_loop_corrections_are_timed_as_the_calls_alternate(
     assert moved == pytest.approx(distance, abs=0.25e-3)
 
 
+def test_an_open_loop_move_below_resolution_plays_nothing_and_holds_default_to_a_period() -> None:
+    from f110nav.core.navigation import open_loop_move
+
+    nav = Navigation(MotionLimits(2.0, 3.0, 3.0), control_rate=20.0, speed_loop=FirstOrder(0.15, 0.1, 6.0))
+    assert open_loop_move(nav._plan, nav.tolerance, 1e-7, 0.0) == []
+    assert open_loop_move(nav._plan, nav.tolerance, 0.3, 0.0) == open_loop_move(
+        nav._plan, nav.tolerance, 0.3, 0.0, [0.05]
+    )
+
+
 def test_the_guards_correction_is_planned_one_command_per_call(monkeypatch: pytest.MonkeyPatch) -> None:
     """At 1 kHz an open-loop move is 1200 commands: planned whole in one `run` it stalled the
     node 30 ms. It is planned as it is played, and it is the very same move."""
