@@ -512,7 +512,10 @@ def test_a_new_controller_reports_no_goal_then_no_odometry() -> None:
     numbers = [status.goal, status.measured_position, status.predicted_position, status.distance_to_go]
     numbers += [status.predicted_speed, status.target_speed, status.odometry_position]
     assert numbers == [0.0] * 7  # nothing known: nothing made up
-    nav.override_sent(0.0)  # a safety layer's zero before any command: nothing to learn from
+    fresh = Navigation(MotionLimits(1.0, 2.0, 2.0))
+    fresh.override_sent(0.0)  # a safety layer's zero before any command: nothing to learn from
+    assert not fresh._unobserved
+    nav.override_sent(0.0)  # after the first (zero) command: that one was overridden
     nav.set_goal(0.3)
     assert nav.update_odometry(**ODOM, stamp=0.05, received=0.05)
     assert nav.run(0.05).velocity > 0.0
@@ -591,6 +594,13 @@ def test_the_next_hold_is_predicted_from_the_recent_call_times() -> None:
     assert hold == pytest.approx(0.04) and alternation is None
     hold, alternation = pattern(0.0, 0.01, 0.04, 0.06, 0.09, 0.11)  # 10, 30, 20, 30, 20: the first breaks it
     assert hold == pytest.approx(0.02) and alternation is None
+    # Only the last nine calls count: a clock that slowed from 50 to 25 ms has its new hold.
+    nav._calls = deque(maxlen=nav._calls.maxlen)
+    for now in [0.05 * k for k in range(30)] + [1.45 + 0.025 * k for k in range(1, 9)]:
+        nav._calls.append(now)
+    nav._hold_cache = None
+    hold, alternation = nav._call_pattern()
+    assert hold == pytest.approx(0.025) and alternation is None
     # The answer is kept for the same calls only: a later last call is asked anew.
     nav._calls = deque([0.0, 0.04, 0.08, 0.12, 0.16], maxlen=nav._calls.maxlen)
     nav._hold_cache = None
@@ -775,6 +785,13 @@ def test_the_limit_cycle_guard_latches_on_the_fourth_reversal(caplog: pytest.Log
         nav._watch_for_limit_cycle(0.1)
         assert nav._reversals == 4 and nav._cycle_guard
         nav._watch_for_limit_cycle(-0.1)
+        backwards = ut_nav()  # a first command backwards reverses nothing, before or after a goal
+        backwards._watch_for_limit_cycle(-0.5)
+        backwards.set_goal(1.0)
+        backwards._watch_for_limit_cycle(0.5)
+        backwards.set_goal(-1.0)
+        backwards._watch_for_limit_cycle(-0.5)
+        assert backwards._reversals == 0
     assert [r.getMessage() for r in caplog.records] == [
         "limit cycle near the goal: correcting open loop from rest (the latency or speed-loop model is off)"
     ]
@@ -868,14 +885,16 @@ def test_a_stop_on_the_goal_waits_for_the_late_odometry_reporting_the_prediction
     assert all(c.velocity == 0.0 for _, c, s in trace if s.phase in (Phase.SETTLE, Phase.DONE))
 
 
-def test_a_car_at_rest_a_little_past_the_goal_averages_its_odometry_before_correcting() -> None:
-    """Standing 1.5 mm past the goal (tolerance 1 mm) with the estimator not yet sure of the
-    position (its std above half the tolerance): zero commands while the odometry is averaged,
-    then a correction backwards once it is sure. Raw odometry is taken as sure at once."""
+@pytest.mark.parametrize("past", [0.0015, 0.00102])
+def test_a_car_at_rest_a_little_past_the_goal_averages_its_odometry_before_correcting(past: float) -> None:
+    """Standing 1.5 or 1.02 mm past the goal (tolerance 1 mm) with the estimator not yet sure
+    of the position (its std above half the tolerance): zero commands while the odometry is
+    averaged, then a correction backwards once it is sure (even within 3 sigma of the
+    tolerance). Raw odometry is taken as sure at once."""
 
     def stand(estimated: bool) -> list[tuple[DriveCommand, Any]]:
         nav = ut_nav(adapt=False) if estimated else ut_nav(adapt=False, estimator=None)
-        nav.set_goal(-0.0015)  # from the first message's position
+        nav.set_goal(-past)  # from the first message's position
         calls = []
         for k in range(12):
             assert nav.update_odometry(**ODOM, stamp=0.05 * k, received=0.05 * k)
@@ -887,7 +906,7 @@ def test_a_car_at_rest_a_little_past_the_goal_averages_its_odometry_before_corre
     assert len(waited) >= 3
     assert [s.phase for _, s in calls[: len(waited)]] == [Phase.SETTLE] * len(waited)  # first, and in a row
     assert all(c.velocity == 0.0 for c, _ in calls[: len(waited)])
-    assert all(s.distance_to_go == pytest.approx(-0.0015, abs=1e-9) and s.predicted_speed == 0.0 for s in waited)
+    assert all(s.distance_to_go == pytest.approx(-past, abs=1e-9) and s.predicted_speed == 0.0 for s in waited)
     assert calls[len(waited)][0].velocity < 0.0  # then sure: back onto the goal
     assert stand(estimated=False)[0][0].velocity < 0.0
 
@@ -967,16 +986,16 @@ def test_a_call_bunched_after_the_last_steps_by_the_time_between_them() -> None:
 def test_run_calls_further_apart_than_the_command_timeout_are_warned_about_once(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    nav = Navigation(LIMITS, control_rate=20.0, command_timeout=0.1)
+    nav = Navigation(LIMITS, control_rate=20.0, command_timeout=0.125)
     with caplog.at_level(logging.WARNING, logger="f110nav.navigation"):
-        for now in (0.0, 0.05, 0.15, 0.2):  # 0.1 s apart: the timeout itself, not beyond it
+        for now in (0.0, 0.125, 0.25):  # exactly the timeout apart, not beyond it
             nav.run(now)
         assert not caplog.records
-        nav.run(0.45)
         nav.run(0.5)
+        nav.run(0.55)
         nav.run(1.0)
     assert [r.getMessage() for r in caplog.records] == [
-        "run() calls 0.250 s apart: longer than the car's command timeout (0.1 s), it stops between them"
+        "run() calls 0.250 s apart: longer than the car's command timeout (0.125 s), it stops between them"
     ]
 
 
@@ -1037,7 +1056,7 @@ def test_stale_odometry_says_how_old_and_by_which_clock(received: bool) -> None:
         Phase.STALE, "odometry is 0.260 s old by arrival (its stamps are no guide) (timeout 0.25 s)",
     )  # fmt: skip
     nav = ut_nav(odom_timeout=0.25)
-    assert nav.update_odometry(**ODOM, stamp=0.0, received=0.05)
+    assert nav.update_odometry(**ODOM, stamp=0.0, received=0.0)  # as old by either clock
     nav.run(0.3)
     assert (nav.status.phase, nav.status.reason) == (Phase.STALE, "odometry is 0.300 s old (timeout 0.25 s)")
 
@@ -1059,15 +1078,14 @@ def test_goals_out_of_range_are_refused_with_the_range_and_unit() -> None:
 
 
 # -- the rest window's statistics, against numpy on the samples themselves ---------------------
-@pytest.mark.parametrize("seed", range(6))
-def test_the_rest_windows_errors_are_the_textbook_standard_errors(seed: int) -> None:
+@pytest.mark.parametrize("n", [3, 4, 5, 12, 40])
+def test_the_rest_windows_errors_are_the_textbook_standard_errors(n: int) -> None:
     """rest_mean_error: the samples' std (n - 1) inflated by 1 + 2 / sqrt(n), over sqrt(n); inf
     below four samples. creep_error: the fitted slope's standard error (residuals about the
     line, n - 2, at least 1) times the span, inflated the same way."""
     from f110nav.core.navigation import creep_error, rest_mean_error
 
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(3, 41))
+    rng = np.random.default_rng(n)
     times = np.sort(rng.uniform(0.0, 2.0, n))
     positions = 1.0 + rng.normal(0.0, 0.002, n) + rng.uniform(-0.003, 0.003) * times
     sums = _rest_sums(times, positions)
