@@ -883,6 +883,9 @@ def test_a_stop_on_the_goal_waits_for_the_late_odometry_reporting_the_prediction
         assert status.distance_to_go == status.goal - status.predicted_position
         assert isinstance(status.predicted_speed, float) and abs(status.predicted_speed) <= nav.rest_speed
     assert all(c.velocity == 0.0 for _, c, s in trace if s.phase in (Phase.SETTLE, Phase.DONE))
+    # Every message went through the stamp clock with what it measured (its motion test).
+    assert nav._estimator is not None and nav._estimator.clock is not None
+    assert nav._estimator.clock._motion_samples > 10
 
 
 @pytest.mark.parametrize("past", [0.0015, 0.00102])
