@@ -787,6 +787,7 @@ def test_the_limit_cycle_guard_latches_on_the_fourth_reversal(caplog: pytest.Log
         nav._watch_for_limit_cycle(-0.1)
         backwards = ut_nav()  # a first command backwards reverses nothing, before or after a goal
         backwards._watch_for_limit_cycle(-0.5)
+        assert backwards._reversals == 0
         backwards.set_goal(1.0)
         backwards._watch_for_limit_cycle(0.5)
         backwards.set_goal(-1.0)
