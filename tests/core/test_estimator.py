@@ -83,6 +83,37 @@ def test_stamp_clock_keeps_exact_ticked_stamps_once_the_motion_shows_they_are_ex
         assert not clock.smoothing and clock.jitter == 0.0
 
 
+def test_stamp_clocks_motion_test_is_a_running_mean_of_each_clocks_mismatch() -> None:
+    """Between consecutive messages, the position's change less the mean speed times the time
+    between them, under the stamps and under the smoothed times: running means of their squares
+    (weight 1 / min(n, 32)), over pairs where either message moves at 5 cm/s or more, in stamp
+    order, leaving out a pair off by more than 5 cm under both (an odometry jump)."""
+    rng = np.random.default_rng(8)
+    clock, twin = StampClock(), StampClock()  # the twin gives the smoothed times alone
+    samples, mismatch_raw, mismatch_smooth = 0, 0.0, 0.0
+    last: tuple[float, float, float, float] | None = None
+    for k in range(120):
+        true = 2.0 + 0.025 * k
+        speed = 0.0 if k < 10 else (0.03 if k < 20 else 1.2 + 0.3 * math.sin(0.1 * k))
+        position = 1.2 * true + (1.0 if k >= 70 else 0.0) + float(rng.normal(0.0, 0.001))
+        stamp = true + float(rng.uniform(-0.004, 0.004))
+        smoothed = twin._smoothed(stamp)
+        clock.correct(stamp, position=position, speed=speed)
+        previous, last = last, (stamp, smoothed, position, speed)
+        if previous is not None and max(abs(speed), abs(previous[3])) >= 0.05 and stamp > previous[0]:
+            mean_speed, moved = 0.5 * (speed + previous[3]), position - previous[2]
+            raw = moved - mean_speed * (stamp - previous[0])
+            smooth = moved - mean_speed * (smoothed - previous[1])
+            if min(abs(raw), abs(smooth)) <= 0.05:
+                samples += 1
+                weight = 1.0 / min(samples, 32)
+                mismatch_raw += (raw * raw - mismatch_raw) * weight
+                mismatch_smooth += (smooth * smooth - mismatch_smooth) * weight
+        assert clock._motion_samples == samples, k
+        assert (clock._mismatch_raw, clock._mismatch_smooth) == pytest.approx((mismatch_raw, mismatch_smooth), rel=1e-9)
+    assert 60 < samples < 110  # the slow start and the jump left out
+
+
 def test_stamp_clock_still_smooths_jittered_stamps_of_a_moving_car() -> None:
     rng = np.random.default_rng(3)
     clock = StampClock()
@@ -538,6 +569,9 @@ def test_the_stamp_clock_is_a_least_squares_fit_over_its_window() -> None:
             residual_sq += ((stamp - smoothed) ** 2 - residual_sq) / 32.0
         last = (n, stamp - 100.0)
         regular = interval_sq > 0.0 and residual_sq <= 0.75 * interval_sq
+        assert (clock._interval_sq, clock._residual_sq) == pytest.approx(
+            (interval_sq, residual_sq), rel=1e-9, abs=1e-15
+        )
         assert clock.regular == regular
         assert got == pytest.approx(smoothed if regular else stamp, abs=1e-12)
         if interval_sq == 0.0:
@@ -551,3 +585,25 @@ def test_the_stamp_clock_is_a_least_squares_fit_over_its_window() -> None:
     # A stamp that does not move the number on (a step back): not a steady stream; afresh.
     assert clock.correct(late - 0.5 * period) == late - 0.5 * period
     assert clock.jitter is None
+
+
+@pytest.mark.parametrize("jitter", [0.004, 0.0])
+def test_the_position_noise_counts_the_stamp_jitter_left_after_smoothing(jitter: float) -> None:
+    """Each message's position variance: the odometry's, plus (speed x the stamp error) squared,
+    the stamp error being the jitter the clock measured (at least 0.2 ms: clean stamps are not
+    trusted to the nanosecond) times what the smoothing leaves of it; the learner weighs its
+    horizons by the same time error."""
+    rng = np.random.default_rng(5)
+    est = ArcEstimator(EstimatorConfig(), Ideal())
+    for k in range(100):
+        t = 1.0 + 0.025 * k
+        est.smooth_time(t + float(rng.uniform(-jitter, jitter)), 1.5 * t, 1.5)
+    clock = est.clock
+    assert clock is not None and clock.jitter is not None
+    assert clock.smoothing == (jitter > 0.0)  # exact stamps, evenly spaced: nothing to smooth
+    assert clock.residual_factor == pytest.approx(2.0 / math.sqrt(100) if jitter else 1.0)
+    expected = max(clock.jitter, 2e-4) * clock.residual_factor
+    r_ss, r_vv = est._measurement_noise(1.5)
+    assert r_ss == pytest.approx(est.noise.position_var + (1.5 * expected) ** 2, rel=1e-12)
+    assert r_vv == est.noise.speed_var(1.5) and est.noise.time_std == pytest.approx(expected, rel=1e-12)
+    assert (clock.jitter < 2e-4) == (jitter == 0.0)
