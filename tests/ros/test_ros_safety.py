@@ -191,7 +191,7 @@ def test_every_parameter_set_mid_drive_keeps_the_stop_on_the_goal(observer: Obse
         # Down to the new limit at the new deceleration (3 m/s^2 over a 20 ms hold: 0.06 m/s a
         # call), give or take two calls. Counted in the node's calls, not in seconds: each call
         # steps down by one hold's deceleration, and a node busy answering the other 18 parameter
-        # sets calls late (CI: the limit reached 0.20 s after the change, two periods past 0.4/3).
+        # sets calls late (CI: 0.6 m/s reached 0.20 s after the change, past the 0.18 s allowed).
         after = [(round(t - lowered, 4), v) for t, v, _ in observer.drive if t > lowered]
         calls = math.ceil(0.4 / (3.0 / 50)) + 2
         assert all(abs(v) <= 0.6 + 1e-6 for _, v in after[calls:]), after[: calls + 4]  # float32 on the wire
