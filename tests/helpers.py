@@ -40,17 +40,19 @@ def loop(
 
 
 def hold_speed(sim: CarSimulator, nav: Navigation, speed: float, *, until: float, period: float = 0.05) -> None:
-    """Someone else drives the car at `speed` [m/s] until `until` [s]; nav only listens."""
+    """Someone else drives the car at `speed` [m/s] until `until` [s]; nav only listens (each
+    message received when taken: a nav that ran before would otherwise judge the messages by
+    its last call's clock and refuse them as stamped in the future)."""
     t = sim.time
     while t <= until + 1e-9:
         sim.advance_to(t)
         for msg in sim.take_odometry(t):
-            nav.update_odometry(**msg.kwargs())
+            nav.update_odometry(**msg.kwargs(), received=t)
         sim.send(DriveCommand(speed, 0.0), t)
         t += period
     sim.advance_to(until)
     for msg in sim.take_odometry(until):
-        nav.update_odometry(**msg.kwargs())
+        nav.update_odometry(**msg.kwargs(), received=until)
 
 
 def exact_ut() -> CarModel:

@@ -925,17 +925,11 @@ def test_a_car_pushed_after_done_returns_only_beyond_the_rearm_distance(push: fl
     nav.set_goal(1.0)
     loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
     assert nav.done
-    t = 2.05
-    for speed, until in ((0.2, 2.0 + push / 0.2), (0.0, 3.0)):  # someone else drives; nav listens
-        while t <= until + 1e-9:
-            sim.advance_to(t)
-            for msg in sim.take_odometry(t):
-                assert nav.update_odometry(**msg.kwargs(), received=t)
-            sim.send(DriveCommand(speed, 0.0), t)
-            t = round(t + 0.05, 10)
+    hold_speed(sim, nav, 0.2, until=2.0 + push / 0.2)  # someone else pushes; nav listens
+    hold_speed(sim, nav, 0.0, until=3.0)
     assert abs(sim.travel - 1.0 - push) <= 1e-3
     commands = loop(nav, sim, start=3.0, stop=6.0, period=0.05)
-    assert nav.done
+    assert nav.done and nav.status.rejected_odometry == 0  # every pushed message was heard
     if push > nav.rearm_distance:
         assert min(c.velocity for _, c in commands) < 0.0 and abs(sim.travel - 1.0) <= nav.tolerance
     else:
