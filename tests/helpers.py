@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from f110nav import DriveCommand, Navigation
+from f110nav.core.navigation import NavStatus
 from f110nav.core.speed_loop import SpeedLoop
 from f110nav.sim import CarModel, CarSimulator, OdometryMsg, load_car
 
@@ -20,8 +21,10 @@ def loop(
     period: float,
     odometry: Filter | None = None,
     before: Callable[[float], None] | None = None,
+    statuses: list[NavStatus] | None = None,
 ) -> list[tuple[float, DriveCommand]]:
-    """Run nav on sim from `start` to `stop` [s]; `odometry` may drop, alter or add messages."""
+    """Run nav on sim from `start` to `stop` [s]; `odometry` may drop, alter or add messages;
+    `statuses`, if given, gets nav's status after each call."""
     commands = []
     k = round(start / period)
     while k * period <= stop + 1e-9:
@@ -35,6 +38,8 @@ def loop(
         cmd = nav.run(now=now)
         sim.send(cmd, now)
         commands.append((now, cmd))
+        if statuses is not None:
+            statuses.append(nav.status)
         k += 1
     return commands
 

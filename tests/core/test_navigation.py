@@ -761,12 +761,7 @@ def test_the_status_reports_positions_from_where_the_goal_was_set() -> None:
 
 
 def test_a_new_goal_within_the_rearm_distance_is_driven_not_done_at_once() -> None:
-    car = exact_ut()
-    sim = CarSimulator(car, seed=2, start_time=-0.2)
-    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
-    nav.set_goal(0.5)
-    loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
-    assert nav.done
+    nav, sim = _done(0.5, seed=2)
     nav.set_goal(0.01)  # within rearm_distance (2 cm) of where the car stands
     assert not nav.done
     commands = loop(nav, sim, start=2.05, stop=3.5, period=0.05)
@@ -850,18 +845,20 @@ def test_an_adapter_that_never_calls_learn_hands_odometry_over_in_batches() -> N
 # -- what each hold reports, and when it holds ------------------------------------------------
 def _drive_statuses(nav: Navigation, sim: CarSimulator, *, start: float, stop: float, period: float) -> list[Any]:
     """(time [s], command, status) at every call of a drive on `sim`."""
-    trace = []
-    k = round(start / period)
-    while k * period <= stop + 1e-9:
-        now = k * period
-        sim.advance_to(now)
-        for msg in sim.take_odometry(now):
-            nav.update_odometry(**msg.kwargs())
-        command = nav.run(now)
-        sim.send(command, now)
-        trace.append((now, command, nav.status))
-        k += 1
-    return trace
+    statuses: list[Any] = []
+    commands = loop(nav, sim, start=start, stop=stop, period=period, statuses=statuses)
+    return [(t, c, s) for (t, c), s in zip(commands, statuses, strict=True)]
+
+
+def _done(goal: float, seed: int) -> tuple[Navigation, CarSimulator]:
+    """A controller told the exact car, done with `goal` [m] (driven from -0.2 to 2 s)."""
+    car = exact_ut()
+    sim = CarSimulator(car, seed=seed, start_time=-0.2)
+    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
+    nav.set_goal(goal)
+    loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
+    assert nav.done
+    return nav, sim
 
 
 def test_a_stop_on_the_goal_waits_for_the_late_odometry_reporting_the_prediction() -> None:
@@ -919,12 +916,7 @@ def test_a_car_at_rest_a_little_past_the_goal_averages_its_odometry_before_corre
 def test_a_car_pushed_after_done_returns_only_beyond_the_rearm_distance(push: float) -> None:
     """Done, then someone pushes the car `push` [m] on: beyond rearm_distance (0.02 m) it
     drives back onto the goal; within it, it stays done and still."""
-    car = exact_ut()
-    sim = CarSimulator(car, seed=3, start_time=-0.2)
-    nav = Navigation(LIMITS, car.latency, 20.0, speed_loop=car.controller_speed_loop(), adapt=False)
-    nav.set_goal(1.0)
-    loop(nav, sim, start=-0.2, stop=2.0, period=0.05)
-    assert nav.done
+    nav, sim = _done(1.0, seed=3)
     hold_speed(sim, nav, 0.2, until=2.0 + push / 0.2)  # someone else pushes; nav listens
     hold_speed(sim, nav, 0.0, until=3.0)
     assert abs(sim.travel - 1.0 - push) <= 1e-3
