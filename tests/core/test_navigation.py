@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -1292,3 +1293,21 @@ def test_an_outlier_across_the_circle_leaves_the_arc_unwrapped_where_it_was() ->
     assert (nav.status.rejected_odometry, nav.status.jumps, nav.done) == (1, 0, True)
     assert [t for t, _ in dirty] == [t for t, _ in clean]
     assert max(abs(a.velocity - b.velocity) for (_, a), (_, b) in zip(dirty, clean, strict=True)) <= 1e-12
+
+
+@pytest.mark.parametrize(("offset", "jump"), [(0.19, False), (0.21, True)])
+def test_an_odometry_offset_is_a_jump_only_beyond_what_a_plausible_motion_explains(offset: float, jump: bool) -> None:
+    """Done on the goal, then the odometry moves `offset` [m] along the path and stays there.
+    The jump threshold is the car at full speed (1 m/s) for the dead time it may have beyond
+    the model (here none) plus three periods (0.15 s), plus 5 cm: 0.2 m. Beyond it: a jump,
+    re-anchored, the car stays where it is; within it, the odometry is believed and the car
+    driven back onto the goal as the odometry sees it."""
+    nav, sim = _done(1.0, seed=3)
+
+    def moved(msg: OdometryMsg) -> list[OdometryMsg]:
+        along = (offset * math.cos(msg.angle), offset * math.sin(msg.angle))
+        return [replace(msg, loc=(msg.loc[0] + along[0], msg.loc[1] + along[1]))] if msg.stamp > 2.5 else [msg]
+
+    loop(nav, sim, start=2.05, stop=6.0, period=0.05, odometry=moved)
+    assert nav.done and nav.status.jumps == int(jump)
+    assert sim.travel == pytest.approx(1.0 if jump else 1.0 - offset, abs=nav.tolerance)
