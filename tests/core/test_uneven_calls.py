@@ -96,3 +96,17 @@ def test_alternating_calls_keep_the_true_motion_within_the_limits(rate: float, m
     assert undrated_decel > 1.03 * limits.max_decel  # what the test guards against
     assert excess_time - undrated_time <= 3.0 / rate  # and what it costs: a few periods at most
     assert math.isfinite(excess_time)
+
+
+@pytest.mark.parametrize("tau_down", [0.6, 1.0, 2.0])
+def test_a_loop_braking_slower_than_its_lead_is_judged_clear_of_rest(tau_down: float) -> None:
+    """A loop that brakes with a lag far longer than a hold: its braking commands lead the
+    speed by metres per second (4 m/s^2 x 1 s), so a ramp started at 1.2 m/s would command
+    reversing; the ramp is moved up until its lowest command is 1 m/s, clear of rest (where
+    a slow start changes the loop), and the factor is what a fine simulation far from rest
+    sees."""
+    loop = FirstOrder(tau_up=0.15, tau_down=tau_down, saturation=50.0, rest_gain=0.2, rest_speed=0.1)
+    holds, delay = (0.06, 0.04), 0.085
+    factor = window_factor(loop, 4.0, holds, rising=False, delay=delay)
+    assert factor == pytest.approx(_brute_force(loop, 4.0, holds, delay, rising=False), abs=2e-3)
+    assert factor > 1.0
