@@ -735,3 +735,303 @@ def test_one_full_fit_reads_the_odometry_gain_off_a_cruise() -> None:
     _feed(learner, car, dead_time=0.1, told_dead_time=0.1, levels=short, gain=0.97)
     _fit(learner, full=True)
     assert learner.model().odometry_gain == 1.0
+
+
+# -- the learner's parts, one by one ------------------------------------------------------------
+
+
+def _esc_learner(loop: Any = None, latency: Any = None, period: float = 0.025) -> learning.CarLearner:
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    return learning.CarLearner(
+        FirstOrder(0.15, 0.10, 6.0, max_command=8.0) if loop is None else loop,
+        Latency(0.085, 0.085) if latency is None else latency,
+        period,
+        noise=OdometryNoise(0.001, 0.02, 0.004),
+    )
+
+
+def test_a_learned_model_as_json_and_as_a_line() -> None:
+    """The status topic's JSON carries every field under its unit's name; the line for a
+    person names the loop's constants to four digits (not its kind or clamp twice), the
+    odometry's gain only beyond 0.3 % off, and whether the model is in use."""
+    loop = FirstOrder(0.1504, 0.10, 6.0, max_command=8.0)
+    model = learning.LearnedModel(0.1724, loop, 0.97, 0.5, 33, True, 7.25, 0.0142)
+    assert model.as_dict() == {
+        "dead_time_s": 0.1724,
+        "speed_loop": {
+            "model": "first_order",
+            "tau_up": 0.1504,
+            "tau_down": 0.1,
+            "saturation": 6.0,
+            "max_command": 8.0,
+        },
+        "odometry_gain": 0.97,
+        "confidence": 0.5,
+        "horizons": 33,
+        "active": True,
+        "score_told": 7.25,
+        "score_learned": 0.0142,
+    }
+    assert model.describe() == (
+        "learned: dead time 172.4 ms, first_order loop (tau_up 0.1504, tau_down 0.1, saturation 6), "
+        "odometry reads -3.0 % of the loop's speed, fit to 0.014 x noise (told model: 7.2), 33 horizons, in use"
+    )
+    from f110nav.core.speed_loop import RateLimited
+
+    quiet = learning.LearnedModel(0.0, RateLimited(9.0), 1.003, 0.0, 0, False, 2.0, 1.0)
+    assert quiet.describe() == (
+        "learned: dead time 0.0 ms, rate_limited loop (accel 9), fit to 1 x noise (told model: 2), "
+        "0 horizons, not in use"
+    )
+    assert "odometry reads +0.4 %" in replace(quiet, odometry_gain=1.0035).describe()
+
+
+def test_parameters_become_a_clean_loop() -> None:
+    """`_as_loop`: lags both below 4 ms are a rate limit at the saturation; a gain from rest
+    counts only below 0.7, an odometry gain only beyond 0.3 % from 1; the braking constant is
+    the speeding-up one times the ratio, within 0.8 ms and 3 s."""
+    import math
+
+    from f110nav.core.speed_loop import RateLimited, Scaled
+
+    learner = _esc_learner()
+
+    def loop(tau_up: float, ratio: float = 1.0, sat: float = 6.0, rest: float = 1.0, gain: float = 1.0) -> Any:
+        return learner._as_loop(np.log(np.array([1.0, tau_up, ratio, sat, rest, gain])))
+
+    def same(a: Any, b: Any) -> bool:  # the same kind and values, to the rounding of exp(log(x))
+        return (
+            type(a) is type(b)
+            and a.to_dict().keys() == b.to_dict().keys()
+            and all(
+                x == y if isinstance(x, str) else x == pytest.approx(y, rel=1e-12)
+                for x, y in zip(a.to_dict().values(), b.to_dict().values(), strict=True)
+            )
+        )
+
+    assert same(loop(0.0039), RateLimited(6.0, max_command=8.0))
+    assert same(loop(0.0039, ratio=1.03), FirstOrder(0.0039, 0.0039 * 1.03, 6.0, max_command=8.0))  # 4.02 ms braking
+    assert same(loop(0.0039 * 1.03, ratio=1 / 1.03), FirstOrder(0.0039 * 1.03, 0.0039, 6.0, max_command=8.0))
+    assert same(loop(0.0041), FirstOrder(0.0041, 0.0041, 6.0, max_command=8.0))
+    assert same(loop(0.0039, rest=0.5), FirstOrder(0.0039, 0.0039, 6.0, max_command=8.0, rest_gain=0.5))
+    slow_start = loop(0.15, ratio=0.5, rest=0.69)
+    assert isinstance(slow_start, FirstOrder) and slow_start.rest_gain == pytest.approx(0.69)
+    assert slow_start.tau_down == pytest.approx(0.075)
+    assert same(loop(0.15, rest=0.71), FirstOrder(0.15, 0.15, 6.0, max_command=8.0))
+    assert loop(0.15, ratio=1e-4).tau_down == 0.0008 and loop(2.0, ratio=10.0).tau_down == 3.0
+    assert same(loop(0.15, gain=1.0029), FirstOrder(0.15, 0.15, 6.0, max_command=8.0))
+    scaled = loop(0.15, gain=0.9969)
+    assert isinstance(scaled, Scaled) and scaled.gain == pytest.approx(0.9969) and same(scaled.inner, loop(0.15))
+    assert math.isclose(loop(0.15, gain=1.0031).gain, 1.0031)
+
+
+def test_two_fits_agree_within_5_ms_10_percent_and_1_percent() -> None:
+    """`_agree`: the dead times within 5 ms, each of the loop's four log parameters within 0.1,
+    the odometry's log gain within 0.01 (both ends inside)."""
+    base = np.zeros(6)
+    assert learning._agree(base, base)
+    for k, limit in enumerate((0.005, 0.1, 0.1, 0.1, 0.1, 0.01)):
+        for sign in (1.0, -1.0):
+            moved = base.copy()
+            moved[k] = sign * limit
+            assert learning._agree(base, moved), (k, sign)
+            moved[k] = sign * limit * 1.01
+            assert not learning._agree(base, moved), (k, sign)
+
+
+def test_the_prior_is_the_told_model_and_how_far_it_may_be_off() -> None:
+    """`_prior`: a first-order loop's own constants (lag known to a factor e^0.5); a rate limit
+    or an ideal loop as a lag of 1 ms known only to e^3, saturating at the rate (at most 60);
+    the dead time known to 30 % of the told one, at least a period; an odometry gain as told."""
+    import math
+
+    from f110nav import Latency
+    from f110nav.core.speed_loop import Ideal, RateLimited, Scaled
+
+    mean, sd = learning._prior(FirstOrder(0.2, 0.05, 6.0, rest_gain=0.3), Latency(0.1, 0.1), 0.025)
+    assert mean == pytest.approx([0.0, math.log(0.2), math.log(0.25), math.log(6.0), math.log(0.3), 0.0])
+    assert list(sd) == pytest.approx([0.06, 0.5, 0.7, 0.4, 1.0, 0.03])
+    mean, sd = learning._prior(RateLimited(9.0), Latency(), 0.05)
+    assert mean == pytest.approx([0.0, math.log(0.001), 0.0, math.log(9.0), 0.0, 0.0])
+    assert list(sd) == pytest.approx([0.05, 3.0, 0.7, 0.4, 1.0, 0.03])
+    assert learning._prior(RateLimited(80.0), Latency(), 0.05)[0][3] == pytest.approx(math.log(60.0))
+    assert learning._prior(Ideal(), Latency(), 0.05)[0][3] == pytest.approx(math.log(60.0))
+    mean, _ = learning._prior(Scaled(FirstOrder(0.15, 0.15, 6.0), 0.97), Latency(0.1, 0.1), 0.025)
+    assert mean[5] == pytest.approx(math.log(0.97)) and mean[1] == pytest.approx(math.log(0.15))
+
+
+def test_the_other_kinds_of_loop_near_the_told_one() -> None:
+    """`_kinds`: a rate limit (1 ms, braking alike) and lags of 50, 150 and 300 ms keeping the
+    told braking proportion; every other parameter as the centre, which stays as it was."""
+    import math
+
+    centre = np.array([0.01, math.log(0.15), math.log(0.5), math.log(6.0), math.log(0.3), math.log(0.97)])
+    kept = centre.copy()
+    kinds = learning._kinds(centre)
+    assert [math.exp(p[1]) for p in kinds] == pytest.approx([0.001, 0.05, 0.15, 0.3])
+    assert [p[2] for p in kinds] == pytest.approx([0.0, math.log(0.5), math.log(0.5), math.log(0.5)])
+    for p in kinds:
+        assert list(p[[0, 3, 4, 5]]) == list(centre[[0, 3, 4, 5]])
+    assert np.array_equal(centre, kept)
+
+
+def test_the_learners_bounds_follow_the_told_dead_time_and_period() -> None:
+    """The dead-time offset may go 60 % of the told dead time either way, at least two periods,
+    never below no dead time at all (5 ms spare); a horizon is the dead time and a period, at
+    least two periods and 50 ms; the told model sits inside the bounds."""
+    import math
+
+    from f110nav import Latency
+    from f110nav.core.speed_loop import RateLimited
+
+    learner = _esc_learner(latency=Latency(0.085, 0.085), period=0.025)
+    assert learner._lower[0] == pytest.approx(-0.102) and learner._upper[0] == pytest.approx(0.102)
+    assert learner._horizon == pytest.approx(0.195)
+    short = _esc_learner(latency=Latency(0.0, 0.03), period=0.05)  # two periods: 0.1 s
+    assert short._lower[0] == pytest.approx(-0.035) and short._upper[0] == pytest.approx(0.1)
+    assert short._horizon == pytest.approx(0.1)
+    none = _esc_learner(loop=RateLimited(9.0), latency=Latency(), period=0.01)
+    assert none._lower[0] == pytest.approx(-0.005) and none._upper[0] == pytest.approx(0.02)
+    assert none._horizon == pytest.approx(0.05)
+    assert list(learner._lower[1:]) == pytest.approx(
+        [math.log(0.0008), math.log(0.05), math.log(0.5), math.log(0.05), math.log(0.8)]
+    )
+    upper = [math.log(3.0), math.log(20.0), math.log(80.0), 0.0, math.log(1.25)]
+    assert list(learner._upper[1:]) == pytest.approx(upper)
+    huge = _esc_learner(loop=FirstOrder(5.0, 5.0, 6.0, max_command=8.0))  # beyond 3 s: the told model clipped in
+    assert huge._told[1] == pytest.approx(math.log(3.0))
+
+
+def test_candidates_are_bounded_and_brake_as_pinned() -> None:
+    """`_bound`: with a braking pin every candidate's braking constant is the pinned one (its
+    ratio follows its own speeding-up constant); every parameter is clipped into the bounds."""
+    import math
+
+    learner = _esc_learner()
+    p = np.array([[0.5, math.log(0.2), 0.0, math.log(6.0), 0.0, 0.0], [0.0, math.log(0.05), 9.0, 0.0, 0.0, 0.0]])
+    free = learner._bound(p, None)
+    assert free[0, 0] == learner._upper[0] and free[1, 2] == learner._upper[2] and free[0, 1] == p[0, 1]
+    pinned = learner._bound(p, math.log(0.1))
+    assert np.exp(pinned[:, 1] + pinned[:, 2]) == pytest.approx([0.1, 0.1])
+    assert np.array_equal(p[1], [0.0, math.log(0.05), 9.0, 0.0, 0.0, 0.0])  # the input untouched
+
+
+def _horizon_row(v0: float, dv: float) -> tuple[float, float, float, float, float, float, float, float]:
+    return (0.0, v0, 0.2, dv, 0.1, v0 + dv, 0.0, 0.0)
+
+
+def test_braking_is_pinned_to_the_told_constant_until_three_horizons_show_it() -> None:
+    """`_braking_pin`: a told first-order loop pins braking to its own constant until the data
+    hold three horizons slowing by more than 5 cm/s + 10 % of their speed (either direction);
+    a told rate limit pins nothing, and neither does an empty window."""
+    import math
+
+    from f110nav.core.speed_loop import RateLimited, Scaled
+
+    learner = _esc_learner()
+    assert learner._braking_pin() is None  # no data
+    learner._data.extend([_horizon_row(1.0, 0.5)] * 10)
+    assert learner._braking_pin() == pytest.approx(math.log(0.10))
+    learner._data.extend([_horizon_row(1.0, -0.16), _horizon_row(-1.0, 0.16)])
+    learner._data.append(_horizon_row(2.0, -0.25))  # exactly at its threshold: not braking
+    assert learner._braking_pin() == pytest.approx(math.log(0.10))
+    learner._data.append(_horizon_row(2.0, -0.26))
+    assert learner._braking_pin() is None
+    scaled = _esc_learner(loop=Scaled(FirstOrder(0.15, 0.12, 6.0), 0.97))
+    scaled._data.append(_horizon_row(1.0, 0.5))
+    assert scaled._braking_pin() == pytest.approx(math.log(0.12))
+    rate_limited = _esc_learner(loop=RateLimited(9.0))
+    rate_limited._data.append(_horizon_row(1.0, 0.5))
+    assert rate_limited._braking_pin() is None
+
+
+def test_a_horizon_is_informative_only_if_a_command_could_change_the_speed_visibly() -> None:
+    """`_informative`: the commands in effect over the horizon (the one at its start
+    included) must differ from its start speed, or among themselves, by more than three sigma
+    of the speed noise and 1 % of the speed; no command yet: nothing to learn."""
+    import math
+
+    learner = _esc_learner()
+    visible = 3.0 * math.sqrt(learner.noise.speed_var(2.0)) + 0.02
+    assert not learner._informative(0.0, 1.0, 2.0)  # no command
+    learner.command(0.0, 2.0)
+    assert not learner._informative(0.5, 1.0, 2.0)  # a steady cruise at its command
+    for share, seen in ((1.01, True), (0.99, False), (-1.01, True), (-0.99, False)):
+        away = _esc_learner()
+        away.command(0.0, 2.0 + share * visible)
+        assert away._informative(0.5, 1.0, 2.0) == seen, share
+    learner.command(0.8, 2.0 + 1.01 * visible)  # a step within the horizon
+    assert learner._informative(0.5, 1.0, 2.0) and not learner._informative(0.5, 0.79, 2.0)
+    assert learner._informative(0.9, 1.0, 2.0)  # its own start's command counts
+    for share, seen in ((0.6, True), (0.45, False)):  # each level within sight of the start, apart by 1.2 / 0.9
+        levels = _esc_learner()
+        levels.command(0.0, 2.0 - share * visible)
+        levels.command(0.8, 2.0 + share * visible)
+        assert levels._informative(0.5, 1.0, 2.0) == seen, share
+    assert not learner._informative(-1.0, -0.5, 0.0)  # before any command took effect
+
+
+def test_the_noise_the_data_show_and_a_horizons_miss_variance() -> None:
+    """`_noise_share`: the score of the model in use, within [0.05, 1], once the fit saw two
+    fits' worth of horizons (else, and before any fit, the whole configured noise).
+    `_miss_var`: both speed readings' noise, 3 % of the change, the ends' time error."""
+    learner = _esc_learner()
+    assert learner._noise_share() == 1.0
+    learner._fitted_on, learner._score_told = 12, 0.3
+    assert learner._noise_share() == pytest.approx(0.3)
+    learner._score_told = 0.01
+    assert learner._noise_share() == 0.05
+    learner._score_told = 5.0
+    assert learner._noise_share() == 1.0
+    learner._active, learner._score_learned = True, 0.2
+    assert learner._noise_share() == pytest.approx(0.2)
+    learner._fitted_on = 11
+    assert learner._noise_share() == 1.0
+    expected = 2.0 * learner.noise.speed_var(1.5) + (0.03 * 0.5) ** 2 + 1e-4
+    assert learner._miss_var(1.5, 0.5, 1e-4) == pytest.approx(expected, rel=1e-12)
+
+
+def test_what_the_controller_reads_of_the_learner() -> None:
+    """`confirmed` needs a score of at most 4 on at least 12 horizons (a learned model also
+    two fits that agree); `offset` is the learned dead-time offset while active, else 0;
+    `loop()` is the told loop until then, and the learned one cached while it stands."""
+    learner = _esc_learner()
+    assert not learner.confirmed and learner.offset == 0.0 and learner.loop() is learner.told_loop
+    learner._fitted_on, learner._score_told = 12, 4.0
+    assert learner.confirmed
+    learner._score_told = 4.01
+    assert not learner.confirmed
+    learner._score_told, learner._fitted_on = 1.0, 11
+    assert not learner.confirmed
+    learner._fitted_on = 12
+    learner._active, learner._score_learned, learner._best = True, 1.0, learner._told.copy()
+    learner._best[0] = 0.02
+    assert not learner.confirmed and learner.offset == pytest.approx(0.02)
+    learner._settled = True
+    assert learner.confirmed
+    first = learner.loop()
+    assert learner.loop() is first and first == FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner._best[1] += 0.1
+    assert learner.loop() is not first and learner.loop().tau_up == pytest.approx(0.15 * np.exp(0.1))
+
+
+def test_odometry_out_of_order_or_across_a_jump_makes_no_horizon() -> None:
+    """`observe`: a message no later than the last is dropped; a horizon's distance beyond
+    5 cm + what its two speeds allow is a jump, which leaves only the newest message to start
+    from; `shift` moves what is kept to a new goal's arc and `forget_recent` drops it."""
+    learner = _esc_learner()
+    learner.command(-1.0, 1.0)
+    for k in range(12):  # 1 m/s, steady: cruise horizons only (none informative)
+        learner.observe(0.025 * k, 0.025 * k, 1.0)
+    learner.observe(0.1, 5.0, 1.0)  # earlier than the last: ignored
+    assert learner._recent[-1][:3] == (0.275, 0.275, 1.0)
+    kept = len(learner._recent)
+    learner.shift(-0.5)
+    assert [r[1] for r in learner._recent] == pytest.approx([0.025 * k - 0.5 for k in range(12 - kept, 12)])
+    cruises = len(learner._cruise)
+    learner.observe(0.3, 0.3 - 0.5 + 0.051 + 0.0, 1.0)  # 5.1 cm ahead of the motion: a jump
+    assert len(learner._recent) == 1 and len(learner._cruise) == cruises
+    learner.forget_recent()
+    assert not learner._recent
