@@ -1035,3 +1035,154 @@ def test_odometry_out_of_order_or_across_a_jump_makes_no_horizon() -> None:
     assert len(learner._recent) == 1 and len(learner._cruise) == cruises
     learner.forget_recent()
     assert not learner._recent
+
+
+def _observe_motion(learner: learning.CarLearner, times: Any, accel: float) -> None:
+    """Odometry of a car speeding up at `accel` [m/s^2] from rest at t = 0 (exact readings)."""
+    for t in times:
+        learner.observe(float(t), 0.5 * accel * float(t) ** 2, accel * float(t))
+
+
+def test_a_horizon_row_is_what_its_two_ends_measured() -> None:
+    """`observe`: a horizon runs from the oldest message at least a horizon (dead time + a
+    period: 0.195 s) back to the newest; its row holds both ends' times and speeds, the change
+    and the distance, and the variance the ends' time errors add (each end's time variance
+    times the odometry's own acceleration, or speed, there, squared)."""
+    learner = _esc_learner()
+    learner.noise.time_std = 0.01
+    learner.command(-5.0, 0.0)
+    learner.command(0.0, 1.0)
+    _observe_motion(learner, [0.025 * k for k in range(8)], 2.0)  # up to 0.175 s: no horizon yet
+    assert not learner._data
+    _observe_motion(learner, [0.2], 2.0)
+    assert len(learner._data) == 1
+    t0, v0, t1, dv, ds, v1, var_dv, var_ds = learner._data[0]
+    assert (t0, v0, t1) == (0.0, 0.0, 0.2)
+    assert (dv, ds, v1) == pytest.approx((0.4, 0.04, 0.4), rel=1e-12)
+    assert var_dv == pytest.approx(1e-4 * 2.0**2 * 2, rel=1e-9)
+    assert var_ds == pytest.approx(1e-4 * 0.4**2, rel=1e-9)
+    _observe_motion(learner, [0.2049], 2.0)  # within 5 ms of the last horizon's end: none
+    assert len(learner._data) == 1
+    _observe_motion(learner, [0.2051], 2.0)
+    assert len(learner._data) == 2 and learner._data[1][0] == 0.0  # 0.025 is not a horizon back yet
+    _observe_motion(learner, [0.225], 2.0)
+    assert learner._data[2][0] == 0.025 and learner._data[2][2] == 0.225
+
+
+def test_a_horizon_starts_only_under_commands_the_learner_sent() -> None:
+    """No horizon whose start lies within the dead-time search (0.102 s) of the first command
+    recorded: what was in effect before it is unknown."""
+    learner = _esc_learner()
+    learner.command(0.0, 1.0)
+    _observe_motion(learner, [0.025 * k for k in range(14)], 2.0)  # horizons from 0 .. 0.125 s
+    assert [row[0] for row in learner._data] == pytest.approx([0.125])  # the first 0.102 s past 0.0 (+ the grid)
+    sent_earlier = _esc_learner()
+    sent_earlier.command(-0.11, 0.0)
+    sent_earlier.command(0.0, 1.0)
+    _observe_motion(sent_earlier, [0.025 * k for k in range(14)], 2.0)
+    assert [row[0] for row in sent_earlier._data] == pytest.approx([0.0, 0.025, 0.05, 0.075, 0.1, 0.125])
+
+
+def test_a_horizon_the_model_misses_by_far_calls_for_a_refit_now() -> None:
+    """A horizon the model in use misses by more than 16 x the noise makes the quick refit due
+    at once (20 new horizons' worth), unless a fit is under way; one it explains counts once."""
+    import math
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    times = [0.025 * k for k in range(9)]
+    as_told = _esc_learner(loop=told)
+    as_told.command(-5.0, 0.0)
+    as_told.command(0.0, 1.0)
+    for t in times:  # the told loop's own response to the step, exactly
+        as_told.observe(t, t - 0.15 * (1.0 - math.exp(-t / 0.15)), 1.0 - math.exp(-t / 0.15))
+    assert len(as_told._data) == 1 and as_told._new == 1
+    slower = _esc_learner(loop=told)
+    slower.command(-5.0, 0.0)
+    slower.command(0.0, 1.0)
+    _observe_motion(slower, times, 2.0)  # 0.4 m/s after 0.2 s, where the told loop is at 0.74
+    assert len(slower._data) == 1 and slower._new == learning._REFIT_AFTER
+    busy = _esc_learner(loop=told)
+    busy.command(-5.0, 0.0)
+    busy.command(0.0, 1.0)
+    busy._fit = iter(())
+    _observe_motion(busy, times, 2.0)
+    assert busy._new == 1
+
+
+def test_old_commands_are_dropped_two_seconds_before_the_oldest_horizon() -> None:
+    """The commands kept reach 2 s before the oldest horizon kept (before any horizon: before
+    the newest message), and always the one in effect then."""
+    sent = (-5.0, -4.0, -3.0, 0.0, 0.3, 0.6)
+    learner = _esc_learner()
+    for t in sent:
+        learner.command(t, 1.0 + t / 10)
+    _observe_motion(learner, [0.025 * k for k in range(9)], 2.0)
+    assert [t for t, _ in learner._commands] == [-3.0, 0.0, 0.3, 0.6]
+    assert learner._data[0][0] == 0.0
+    _observe_motion(learner, [2.5], 2.0)  # 2.5 s on, the oldest horizon still starts at 0
+    assert [t for t, _ in learner._commands] == [-3.0, 0.0, 0.3, 0.6]
+    fresh = _esc_learner()
+    for t in sent:
+        fresh.command(t, 1.0 + t / 10)
+    fresh.observe(2.5, 0.0, 0.0)  # no horizon yet: 2 s before this message
+    assert [t for t, _ in fresh._commands] == [0.3, 0.6]
+
+
+def test_a_fit_starts_when_enough_new_horizons_are_due() -> None:
+    """`step`: no fit on fewer than 6 horizons; while driving, a quick fit once the new
+    horizons reach half those of the last fit (at least 6, at most 20); standing, a full fit on
+    any new horizon. A fit started resets the count, and `step` is True when it finishes."""
+    from f110nav import Latency
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    _feed(learner, told, dead_time=0.08, told_dead_time=0.08)
+    rows = list(learner._data)
+    assert len(rows) > 40
+
+    def starts(data: int, new: int, fitted_on: int, *, full: bool = False) -> bool:
+        learner._fit = None
+        learner._data.clear()
+        learner._data.extend(rows[:data])
+        learner._new, learner._fitted_on = new, fitted_on
+        learner.step(full=full)
+        started = learner._fit is not None
+        assert learner._new == (0 if started else new)
+        return started
+
+    assert not starts(5, 20, 0) and starts(6, 6, 0) and not starts(6, 5, 0)
+    assert not starts(40, 5, 10) and starts(40, 6, 10)  # half of 10 is below the 6 at least
+    assert not starts(40, 14, 30) and starts(40, 15, 30)
+    assert not starts(40, 19, 100) and starts(40, 20, 100)
+    assert starts(40, 1, 100, full=True) and not starts(40, 0, 100, full=True)
+    assert not starts(5, 1, 0, full=True)
+    learner._fit = None
+    learner._new = 6
+    calls = 1
+    while not learner.step(full=False) and calls < 100:
+        calls += 1
+    assert learner._fit is None and 2 <= calls < 100  # a quick fit takes several calls
+
+
+def test_a_fit_under_way_restarts_when_the_calls_come_twice_as_fast() -> None:
+    """A fit sliced for one cadence is started over, sliced for the new one, once `step` is
+    called at less than half its interval (a measured interval counts below half a period
+    only), and counts as due at once."""
+    from f110nav import Latency
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    _feed(learner, told, dead_time=0.08, told_dead_time=0.08)
+    learner._new = 6
+    learner.step(full=False)
+    first = learner._fit
+    assert first is not None and learner._fit_cadence == 0.025
+    learner.step(full=False, interval=0.0125)  # not below half the period: the period
+    assert learner._fit is first and learner._fit_cadence == 0.025
+    learner.step(full=False, interval=0.012)
+    assert learner._fit is not first and learner._fit_cadence == 0.012 and learner._new == 0
+    second = learner._fit
+    learner.step(full=False, interval=0.0061)  # more than half of 12 ms: the same fit
+    assert learner._fit is second
+    learner.step(full=False, interval=0.0059)
+    assert learner._fit is not second and learner._fit_cadence == 0.0059
