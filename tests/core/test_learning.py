@@ -1157,11 +1157,14 @@ def test_a_fit_starts_when_enough_new_horizons_are_due() -> None:
     assert starts(40, 1, 100, full=True) and not starts(40, 0, 100, full=True)
     assert not starts(5, 1, 0, full=True)
     learner._fit = None
-    learner._new = 6
+    learner._data.clear()
+    learner._data.extend(rows)
+    learner._new, learner._fitted_on = 6, 0
     calls = 1
     while not learner.step(full=False) and calls < 100:
         calls += 1
     assert learner._fit is None and 2 <= calls < 100  # a quick fit takes several calls
+    assert learner._fitted_on == learning._QUICK_HORIZONS  # the newest 32 horizons
 
 
 def test_a_fit_under_way_restarts_when_the_calls_come_twice_as_fast() -> None:
