@@ -1189,3 +1189,22 @@ def test_a_fit_under_way_restarts_when_the_calls_come_twice_as_fast() -> None:
     assert learner._fit is second
     learner.step(full=False, interval=0.0059)
     assert learner._fit is not second and learner._fit_cadence == 0.0059
+
+
+def test_the_model_and_the_lead_are_computed_once_per_fit() -> None:
+    """`model()` and `lead_loop` are read every control call: each is built once and kept
+    until a fit (or another model in use) changes it."""
+    from f110nav import Latency
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    before = learner.model()
+    assert learner.model() is before and before.samples == 0
+    lead = learner.lead_loop(told, known=False, current=True)
+    assert learner.lead_loop(told, known=False, current=True) is lead == learner._slower_lead(told)
+    other = FirstOrder(0.3, 0.2, 6.0, max_command=8.0)
+    assert learner.lead_loop(other, known=False, current=False) == learner._slower_lead(other)
+    _feed(learner, FirstOrder(0.2, 0.12, 6.0, max_command=8.0), dead_time=0.1, told_dead_time=0.08)
+    _fit(learner, full=True)
+    after = learner.model()
+    assert after is not before and after.samples == learner._fitted_on > 0 and learner.model() is after
