@@ -1208,3 +1208,96 @@ def test_the_model_and_the_lead_are_computed_once_per_fit() -> None:
     _fit(learner, full=True)
     after = learner.model()
     assert after is not before and after.samples == learner._fitted_on > 0 and learner.model() is after
+
+
+def test_a_horizon_reaches_exactly_one_horizon_back() -> None:
+    """On times exact in binary (16 Hz, 62.5 ms told dead time: a 0.125 s horizon), a horizon
+    starts at the message exactly one horizon back, not the one before it; a message at the
+    same time as the last is dropped (its acceleration would divide by zero)."""
+    from f110nav import Latency
+    from f110nav.core.speed_loop import RateLimited
+
+    learner = _esc_learner(loop=RateLimited(9.0), latency=Latency(0.0, 0.0625), period=0.0625)
+    assert learner._horizon == 0.125
+    learner.command(-1.0, 0.0)
+    learner.command(0.0, 2.0)
+    _observe_motion(learner, [0.0, 0.0625, 0.125], 2.0)
+    assert [row[:3] for row in learner._data] == [(0.0, 0.0, 0.125)]
+    _observe_motion(learner, [0.125], 2.0)  # again: dropped
+    assert len(learner._recent) == 3
+    _observe_motion(learner, [0.1875, 0.25], 2.0)
+    assert [row[0] for row in learner._data] == [0.0, 0.0625, 0.125]
+
+
+def test_the_model_states_its_confidence_as_the_inverse_of_its_fit() -> None:
+    """Confidence 1 / the learned fit's score (at most 1), 0 before any fit."""
+    learner = _esc_learner()
+    learner._score_learned, learner._fitted_on = 4.0, 20
+    assert learner.model().confidence == 0.25
+    learner._model, learner._score_learned = None, 0.5
+    assert learner.model().confidence == 1.0
+
+
+def test_the_slower_lead_keeps_the_clamp_and_the_rest_regime() -> None:
+    """A third of the lag, three times the saturation, the same gain from rest, the learner's
+    command clamp and the plain loop's rest speed."""
+    learner = _esc_learner(loop=FirstOrder(0.15, 0.12, 6.0, max_command=8.0))
+    lead = learner._slower_lead(FirstOrder(0.3, 0.09, 4.0, rest_gain=0.5, rest_speed=0.2))
+    assert lead == FirstOrder(0.3 / 3.0, 0.09 / 3.0, 12.0, max_command=8.0, rest_gain=0.5, rest_speed=0.05)
+
+
+def test_misses_is_the_mean_squared_speed_miss_in_noise_units() -> None:
+    """`misses` over the newest horizons: each horizon's speed predicted from its start
+    through the commands (at the learned dead-time offset), missed by (v_pred - v)^2 over its
+    variance, averaged, over the noise share."""
+    import math
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner = _esc_learner(loop=told)
+    learner.command(-5.0, 0.0)
+    learner.command(0.0, 0.8)  # below the saturation's reach (6 m/s^2 x 0.15 s): exponential
+    rows = [(0.0, 0.0, 0.2, 0.4, 0.04, 0.4, 1e-4, 0.0), (0.1, 0.2, 0.3, 0.5, 0.1, 0.7, 0.0, 0.0)]
+    learner._data.extend(rows)
+
+    def miss(v_pred: float, row: tuple[float, ...]) -> float:
+        return (v_pred - row[5]) ** 2 / learner._miss_var(row[5], row[3], row[6])
+
+    def response(v0: float, seconds: float) -> float:  # the told loop from v0 under the 0.8 m/s step
+        return 0.8 + (v0 - 0.8) * math.exp(-seconds / 0.15)
+
+    first = miss(response(0.0, 0.2), rows[0])
+    second = miss(response(0.2, 0.2), rows[1])
+    assert learner.misses(told, horizons=1) == pytest.approx(second, rel=1e-9)
+    assert learner.misses(told, horizons=2) == pytest.approx((first + second) / 2, rel=1e-9)
+    assert learner.misses(told) == pytest.approx((first + second) / 2, rel=1e-9)  # all there are
+    learner._fitted_on, learner._score_told = 12, 0.5
+    assert learner.misses(told, horizons=2) == pytest.approx((first + second) / 2 / 0.5, rel=1e-9)
+    learner._active, learner._score_learned, learner._best = True, 0.5, learner._told.copy()
+    learner._best[0] = 0.05  # the learned dead time 50 ms longer: the horizons as 50 ms earlier
+    later = miss(response(0.0, 0.15), rows[0])
+    assert learner.misses(told, horizons=2) == pytest.approx((later + miss(response(0.2, 0.2), rows[1])) / 2 / 0.5)
+
+
+def test_the_cruise_gain_at_its_edges() -> None:
+    """`_cruise_gain` at the edges of what it counts: exactly six horizons; a horizon starting
+    at a command's effect time runs under that command; the first command counts; horizons
+    before any command, or under a command below 0.2 m/s, do not (0.2 itself does); no
+    command at all: no gain."""
+    span = 0.2
+
+    def rows(gain: float, starts: Any, speed: float = 2.0) -> Any:
+        v = speed * gain
+        return np.array([[t0, v, t0 + span, 0.0, v * span, v, 0.0, 0.0] for t0 in starts])
+
+    starts = np.array([1.0, 1.2, 1.4, 1.6, 1.8, 2.0])
+    at_effect = np.array([[0.0, 0.0]] + [[t, 2.0] for t in starts])  # each horizon starts as its command takes effect
+    assert learning._cruise_gain(rows(0.97, starts), at_effect, 0.0) == pytest.approx(0.97, rel=1e-12)
+    first_only = np.array([[1.0, 2.0]])
+    assert learning._cruise_gain(rows(0.97, starts), first_only, 0.0) == pytest.approx(0.97, rel=1e-12)
+    assert learning._cruise_gain(rows(0.97, starts[:5]), first_only, 0.0) is None
+    assert learning._cruise_gain(rows(0.97, starts), np.array([]), 0.0) is None
+    before = np.concatenate([rows(0.97, starts), rows(1.2, np.linspace(0.0, 0.9, 7))])  # before the first command
+    assert learning._cruise_gain(before, first_only, 0.0) == pytest.approx(0.97, rel=1e-12)
+    slow = np.array([[1.0, 0.2]])
+    assert learning._cruise_gain(rows(0.97, starts, speed=0.2), slow, 0.0) == pytest.approx(0.97, rel=1e-12)
+    assert learning._cruise_gain(rows(0.97, starts, speed=0.1999), np.array([[1.0, 0.1999]]), 0.0) is None
