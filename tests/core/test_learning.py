@@ -1301,3 +1301,78 @@ def test_the_cruise_gain_at_its_edges() -> None:
     slow = np.array([[1.0, 0.2]])
     assert learning._cruise_gain(rows(0.97, starts, speed=0.2), slow, 0.0) == pytest.approx(0.97, rel=1e-12)
     assert learning._cruise_gain(rows(0.97, starts, speed=0.1999), np.array([[1.0, 0.1999]]), 0.0) is None
+
+
+def test_each_end_of_a_horizon_is_read_off_by_its_own_time_error_and_acceleration() -> None:
+    """The variance a horizon's ends add: the first message's time variance times the
+    acceleration between the first two messages, squared, plus the last message's times the
+    acceleration between the last two (here they differ: v = 10 t^2, time errors 10 / 30 ms)."""
+    learner = _esc_learner()
+    learner.command(-5.0, 0.0)
+    learner.command(0.0, 1.0)
+    times = [0.025 * k for k in range(9)]
+    for k, t in enumerate(times):
+        learner.noise.time_std = 0.01 if k == 0 else (0.03 if k == len(times) - 1 else 0.02)
+        learner.observe(t, 10.0 * t**3 / 3.0, 10.0 * t**2)
+    (row,) = learner._data
+    first = (10.0 * 0.025**2 - 0.0) / 0.025
+    last = (10.0 * 0.2**2 - 10.0 * 0.175**2) / 0.025
+    assert row[6] == pytest.approx(1e-4 * first**2 + 9e-4 * last**2, rel=1e-9)
+    assert row[7] == pytest.approx(9e-4 * 0.4**2, rel=1e-9)
+
+
+def test_a_jump_is_a_distance_no_motion_between_the_two_speeds_explains() -> None:
+    """Over a horizon from 0.5 to 1.5 m/s in 0.2 s a distance may miss the trapezoid by
+    5 cm + half the speed change x the span (0.15 m) before it is a jump; after a jump the
+    newest message alone is kept, to start the next horizon from."""
+
+    def after(miss: float) -> tuple[int, list[float]]:
+        learner = _esc_learner()
+        learner.command(-5.0, 0.0)
+        learner.command(0.0, 1.5)
+        learner.observe(0.0, 0.0, 0.5)
+        learner.observe(0.1, 0.1, 1.0)
+        learner.observe(0.2, 0.2 + miss, 1.5)
+        return len(learner._data), [r[0] for r in learner._recent]
+
+    assert after(0.149) == (1, [0.0, 0.1, 0.2])
+    assert after(-0.149) == (1, [0.0, 0.1, 0.2])
+    assert after(0.151) == (0, [0.2])
+    assert after(-0.151) == (0, [0.2])
+
+
+def _one_horizon(v0: float, v1: float, commands: tuple[tuple[float, float], ...] = ()) -> learning.CarLearner:
+    """A learner that saw one horizon (0 .. 0.2 s) from v0 to v1 [m/s] under `commands` (by
+    default, one command of v0 since long before: a steady, uninformative one)."""
+    learner = _esc_learner()
+    for t, u in commands or ((-5.0, v0),):
+        learner.command(t, u)
+    learner.observe(0.0, 0.0, v0)
+    learner.observe(0.2, 0.1 * (v0 + v1), v1)
+    return learner
+
+
+def test_a_steady_cruise_is_kept_for_the_gain_one_per_horizon() -> None:
+    """An uninformative horizon is kept as a cruise (for the odometry's gain) if it starts at
+    0.2 m/s or more and its speed holds within 2 % + 5 mm/s, either direction; cruises do not
+    overlap (the next starts where the last ended, or later); nothing else is kept."""
+    for v0, v1, kept in (
+        (1.0, 1.0, 1), (0.2, 0.2, 1), (0.19, 0.19, 0), (-1.0, -1.0, 1), (-1.0, -1.026, 0),
+        (1.0, 1.024, 1), (1.0, 1.026, 0), (1.0, 0.977, 1), (1.0, 0.974, 0),
+    ):  # fmt: skip
+        learner = _one_horizon(v0, v1)
+        assert (len(learner._data), len(learner._cruise)) == (0, kept), (v0, v1)
+    learner = _one_horizon(1.0, 1.0)
+    learner.observe(0.225, 0.225, 1.0)  # from 0.0 again: overlaps the cruise kept
+    assert len(learner._cruise) == 1
+    learner.observe(0.4, 0.4, 1.0)  # from 0.2, where the last ended
+    assert [row[0] for row in learner._cruise] == [0.0, 0.2] and not learner._data
+
+
+def test_the_command_before_a_horizon_counts_while_the_dead_time_may_still_hold_it() -> None:
+    """A horizon starting as a new command takes effect (at the told dead time) is informative
+    if the command before it differs: with the dead time uncertain, the older one may still act."""
+    learner = _one_horizon(1.0, 1.0, commands=((-5.0, 0.0), (0.0, 1.0)))
+    assert (len(learner._data), len(learner._cruise)) == (1, 0)
+    learner = _one_horizon(1.0, 1.0, commands=((-5.0, 0.0), (-0.11, 1.0)))  # beyond the search (0.102 s)
+    assert (len(learner._data), len(learner._cruise)) == (0, 1)
