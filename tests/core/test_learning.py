@@ -1107,6 +1107,31 @@ def test_a_horizon_the_model_misses_by_far_calls_for_a_refit_now() -> None:
     busy._fit = iter(())
     _observe_motion(busy, times, 2.0)
     assert busy._new == 1
+    faster = _esc_learner(loop=told)
+    faster.command(-5.0, 0.0)
+    faster.command(0.0, 1.0)
+    _observe_motion(faster, times, 5.0)  # 1.0 m/s after 0.2 s: ahead of the told loop
+    assert faster._new == learning._REFIT_AFTER
+
+    def told_response(learner: learning.CarLearner, late: float, error: float) -> None:
+        learner.command(-5.0, 0.0)
+        learner.command(0.0, 1.0)
+        for t in times:  # the told loop, `late` [s] late, its last speed `error` off
+            x = max(t - late, 0.0)
+            v = 1.0 - math.exp(-x / 0.15) + (error if t == times[-1] else 0.0)
+            learner.observe(t, x - 0.15 * (1.0 - math.exp(-x / 0.15)), v)
+
+    active = _esc_learner(loop=told)  # the learned dead time 100 ms longer: predicted from 100 ms earlier
+    active._active, active._best = True, active._told.copy()
+    active._best[0] = 0.1
+    told_response(active, 0.1, 0.0)
+    assert len(active._data) == 1 and active._new == 1
+    for share, new in ((None, 1), (0.05, learning._REFIT_AFTER)):  # a miss of ~4 x the noise
+        near = _esc_learner(loop=told)
+        if share is not None:  # the data show a twentieth of the noise configured
+            near._fitted_on, near._score_told = 12, share
+        told_response(near, 0.0, 0.062)
+        assert near._new == new, share
 
 
 def test_old_commands_are_dropped_two_seconds_before_the_oldest_horizon() -> None:
@@ -1306,19 +1331,20 @@ def test_the_cruise_gain_at_its_edges() -> None:
 def test_each_end_of_a_horizon_is_read_off_by_its_own_time_error_and_acceleration() -> None:
     """The variance a horizon's ends add: the first message's time variance times the
     acceleration between the first two messages, squared, plus the last message's times the
-    acceleration between the last two (here they differ: v = 10 t^2, time errors 10 / 30 ms)."""
+    acceleration between the last two (here they differ: v = 0.5 + 10 t^2, time errors 10 / 30
+    ms); the distance's, each end's time variance times its speed squared."""
     learner = _esc_learner()
     learner.command(-5.0, 0.0)
     learner.command(0.0, 1.0)
     times = [0.025 * k for k in range(9)]
     for k, t in enumerate(times):
         learner.noise.time_std = 0.01 if k == 0 else (0.03 if k == len(times) - 1 else 0.02)
-        learner.observe(t, 10.0 * t**3 / 3.0, 10.0 * t**2)
+        learner.observe(t, 0.5 * t + 10.0 * t**3 / 3.0, 0.5 + 10.0 * t**2)
     (row,) = learner._data
     first = (10.0 * 0.025**2 - 0.0) / 0.025
     last = (10.0 * 0.2**2 - 10.0 * 0.175**2) / 0.025
     assert row[6] == pytest.approx(1e-4 * first**2 + 9e-4 * last**2, rel=1e-9)
-    assert row[7] == pytest.approx(9e-4 * 0.4**2, rel=1e-9)
+    assert row[7] == pytest.approx(1e-4 * 0.5**2 + 9e-4 * 0.9**2, rel=1e-9)
 
 
 def test_a_jump_is_a_distance_no_motion_between_the_two_speeds_explains() -> None:
