@@ -786,6 +786,7 @@ def test_a_learned_model_as_json_and_as_a_line() -> None:
         "0 horizons, not in use"
     )
     assert "odometry reads +0.4 %" in replace(quiet, odometry_gain=1.0035).describe()
+    assert "odometry reads -10.0 % of the loop's speed" in replace(quiet, odometry_gain=0.9).describe()
 
 
 def test_parameters_become_a_clean_loop() -> None:
@@ -1170,14 +1171,14 @@ def test_a_fit_starts_when_enough_new_horizons_are_due() -> None:
         learner._data.clear()
         learner._data.extend(rows[:data])
         learner._new, learner._fitted_on = new, fitted_on
-        learner.step(full=full)
+        assert learner.step(full=full) is False  # nothing finished in this call
         started = learner._fit is not None
         assert learner._new == (0 if started else new)
         return started
 
     assert not starts(5, 20, 0) and starts(6, 6, 0) and not starts(6, 5, 0)
     assert not starts(40, 5, 10) and starts(40, 6, 10)  # half of 10 is below the 6 at least
-    assert not starts(40, 14, 30) and starts(40, 15, 30)
+    assert not starts(40, 14, 30) and starts(40, 15, 30) and starts(40, 15, 31)  # half of 31: 15
     assert not starts(40, 19, 100) and starts(40, 20, 100)
     assert starts(40, 1, 100, full=True) and not starts(40, 0, 100, full=True)
     assert not starts(5, 1, 0, full=True)
@@ -1210,7 +1211,7 @@ def test_a_fit_under_way_restarts_when_the_calls_come_twice_as_fast() -> None:
     learner.step(full=False, interval=0.012)
     assert learner._fit is not first and learner._fit_cadence == 0.012 and learner._new == 0
     second = learner._fit
-    learner.step(full=False, interval=0.0061)  # more than half of 12 ms: the same fit
+    learner.step(full=False, interval=0.006)  # exactly half of 12 ms: the same fit
     assert learner._fit is second
     learner.step(full=False, interval=0.0059)
     assert learner._fit is not second and learner._fit_cadence == 0.0059
@@ -1295,6 +1296,11 @@ def test_misses_is_the_mean_squared_speed_miss_in_noise_units() -> None:
     assert learner.misses(told, horizons=1) == pytest.approx(second, rel=1e-9)
     assert learner.misses(told, horizons=2) == pytest.approx((first + second) / 2, rel=1e-9)
     assert learner.misses(told) == pytest.approx((first + second) / 2, rel=1e-9)  # all there are
+    more = _esc_learner(loop=told)
+    more.command(-5.0, 0.0)
+    more.command(0.0, 0.8)
+    more._data.extend([rows[0]] * 2 + [rows[1]] * 4)
+    assert more.misses(told) == pytest.approx(second, rel=1e-9)  # the newest four by default
     learner._fitted_on, learner._score_told = 12, 0.5
     assert learner.misses(told, horizons=2) == pytest.approx((first + second) / 2 / 0.5, rel=1e-9)
     learner._active, learner._score_learned, learner._best = True, 0.5, learner._told.copy()
@@ -1402,3 +1408,53 @@ def test_the_command_before_a_horizon_counts_while_the_dead_time_may_still_hold_
     assert (len(learner._data), len(learner._cruise)) == (1, 0)
     learner = _one_horizon(1.0, 1.0, commands=((-5.0, 0.0), (-0.11, 1.0)))  # beyond the search (0.102 s)
     assert (len(learner._data), len(learner._cruise)) == (0, 1)
+
+
+def test_a_fit_is_sliced_for_the_interval_measured_only_below_half_a_period() -> None:
+    """A fit started with a measured call interval of zero, or of half the period or more, is
+    sliced for the period; below half the period, for the interval."""
+    from f110nav import Latency
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    for interval, cadence in ((0.0, 0.025), (0.0125, 0.025), (0.0124, 0.0124), (None, 0.025)):
+        learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+        _feed(learner, told, dead_time=0.08, told_dead_time=0.08)
+        learner.step(full=False, interval=interval)
+        assert learner._fit is not None and learner._fit_cadence == cadence, interval
+
+
+def test_a_full_fit_weighs_each_horizon_as_misses_judges_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The full fit scores the newest 80 horizons and the cruises from the first of them on;
+    each horizon's speed weighs by the variance `misses` judges it by (both readings' noise,
+    3 % of the change, the ends' time error), its distance by both positions' noise, 3 % of
+    the change over the span, 0.1 % of the distance and the ends' time error."""
+    from f110nav import Latency
+
+    problems: list[Any] = []
+    init = learning._Problem.__init__
+
+    def keep(self: Any, data: Any, *args: Any, **kwargs: Any) -> None:
+        init(self, data, *args, **kwargs)
+        problems.append((self, data))
+
+    monkeypatch.setattr(learning._Problem, "__init__", keep)
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.1))
+    learner.noise.time_std = 0.004
+    cruise = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
+    for start in (0.0, 5.0, 10.0):
+        _feed(learner, told, dead_time=0.1, told_dead_time=0.1, start=start, levels=cruise, gain=0.97)
+    _fit(learner, full=True)
+    problem, data = problems[-1]
+    newest = np.array(learner._data)[-learning._FIT_HORIZONS :]
+    cruises = np.array(learner._cruise)
+    assert cruises[0, 0] < newest[0, 0] <= cruises[-1, 0]  # some cruises before the fit's window, some in it
+    expected = np.concatenate([newest, cruises[cruises[:, 0] >= newest[0, 0]]])
+    assert np.array_equal(data, expected)
+    noise = learner.noise
+    miss_var = [learner._miss_var(row[5], row[3], row[6]) for row in data]
+    assert 1.0 / problem.w_v == pytest.approx(miss_var, rel=1e-12)
+    span = data[:, 2] - data[:, 0]
+    change = (0.03 * np.abs(data[:, 3]) * span) ** 2
+    distance_var = 2.0 * noise.position_var + change + (0.001 * data[:, 4]) ** 2 + data[:, 7]
+    assert 1.0 / problem.w_s == pytest.approx(distance_var, rel=1e-12)

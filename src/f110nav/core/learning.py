@@ -728,12 +728,9 @@ class _Problem:
         )
         self.segments = int(np.max(spans, initial=0)) + 2
 
-    def exact_cost(self, loop: SpeedLoop) -> float:
-        """The data cost of `loop` itself at the told dead time (the prior adds nothing there)."""
-        return _run_whole(self.sliced_exact_cost(loop, math.inf))
-
     def sliced_exact_cost(self, loop: SpeedLoop, units: float) -> Generator[None, None, float]:
-        """`exact_cost`, yielding after each `units` of work (horizons x segments, scalar)."""
+        """The data cost of `loop` itself at the told dead time (the prior adds nothing there),
+        yielding after each `units` of work (horizons x segments, scalar)."""
         history = CommandHistory(horizon=math.inf)  # every command of the fit, never pruned
         for t, u in zip(self.effect, self.velocity, strict=True):
             history.record(float(t), float(u))
