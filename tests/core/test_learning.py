@@ -1458,3 +1458,27 @@ def test_a_full_fit_weighs_each_horizon_as_misses_judges_it(monkeypatch: pytest.
     change = (0.03 * np.abs(data[:, 3]) * span) ** 2
     distance_var = 2.0 * noise.position_var + change + (0.001 * data[:, 4]) ** 2 + data[:, 7]
     assert 1.0 / problem.w_s == pytest.approx(distance_var, rel=1e-12)
+
+
+@pytest.mark.parametrize("full", [True, False])
+def test_a_fit_before_any_braking_keeps_the_told_braking_constant(full: bool) -> None:
+    """Speeding up only (two steps up, no braking): every candidate, the grid's and the
+    refinement's, brakes with the told constant, so the fit's braking constant is the told
+    one to the last bits while its speeding-up constant follows the car (a loop 33 % slower).
+    A quick fit moves neither the gain from rest nor the odometry's gain."""
+    import math
+
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    car = FirstOrder(0.20, 0.30, 6.0, max_command=8.0)  # brakes three times slower: not seen
+    learner = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+    _feed(learner, car, dead_time=0.08, told_dead_time=0.08, levels=((0.3, 0.0), (1.5, 1.0), (5.0, 1.5)))
+    assert learner._braking_pin() == pytest.approx(math.log(0.10))
+    _fit(learner, full=full)
+    best = learner._best
+    assert math.exp(best[1] + best[2]) == pytest.approx(0.10, rel=1e-12)
+    assert learner.active and math.exp(best[1]) == pytest.approx(0.20, rel=0.05)
+    if not full:
+        assert list(best[4:]) == list(learner._told[4:])
