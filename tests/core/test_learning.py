@@ -1482,3 +1482,94 @@ def test_a_fit_before_any_braking_keeps_the_told_braking_constant(full: bool) ->
     assert learner.active and math.exp(best[1]) == pytest.approx(0.20, rel=0.05)
     if not full:
         assert list(best[4:]) == list(learner._told[4:])
+
+
+def _problem_of_a_manoeuvre(told: FirstOrder) -> tuple[learning.CarLearner, learning._Problem]:
+    """A learner fed one manoeuvre of a car 25 % slower than told, and the problem of its fit."""
+    from f110nav import Latency
+
+    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    _feed(learner, FirstOrder(0.2, 0.12, 6.0, max_command=8.0), dead_time=0.1, told_dead_time=0.08)
+    data = np.array(learner._data)
+    noise = np.ones(len(data))
+    problem = learning._Problem(
+        data, np.array(learner._commands), noise, noise, learner._told, learner._prior_sd, 8.0, 0.2
+    )
+    return learner, problem
+
+
+def test_a_family_member_scores_as_the_loop_it_stands_for() -> None:
+    """The vector score of a candidate at the told dead time (no gain, no slow start) is the
+    scalar score of the loop `_as_loop` makes of it, plus the prior: the same horizons pushed
+    through the same commands, braking constants clipped alike (0.8 ms .. 3 s)."""
+    import math
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner, problem = _problem_of_a_manoeuvre(told)
+    ln = math.log
+    for tau_up, ratio, sat in (
+        (0.15, 2 / 3, 6.0),
+        (0.2, 0.6, 6.0),
+        (0.05, 3.0, 2.0),
+        (2.0, 20.0, 20.0),
+        (0.01, 0.05, 6.0),
+    ):
+        p = np.array([0.0, ln(tau_up), ln(ratio), ln(sat), 0.0, 0.0])
+        prior = float(np.sum((p - learner._told) ** 2 / learner._prior_sd**2))
+        scalar = learning._run_whole(problem.sliced_exact_cost(learner._as_loop(p), math.inf))
+        assert float(problem.cost(p[None, :])[0]) == pytest.approx(scalar + prior, rel=1e-9), (tau_up, ratio)
+
+
+def test_the_prior_costs_one_unit_per_standard_deviation_squared() -> None:
+    """With no horizons a candidate's score is its prior alone: zero at the told model, one
+    for each parameter one standard deviation off, four at two."""
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner, _ = _problem_of_a_manoeuvre(told)
+    empty = learning._Problem(
+        np.zeros((0, 8)),
+        np.array(learner._commands),
+        np.ones(0),
+        np.ones(0),
+        learner._told,
+        learner._prior_sd,
+        8.0,
+        0.2,
+    )
+    for k in range(6):
+        for sigmas in (1.0, -2.0):
+            p = learner._told.copy()
+            p[k] += sigmas * learner._prior_sd[k]
+            assert float(empty.cost(np.array([learner._told, p]))[1]) == pytest.approx(sigmas**2, rel=1e-12), k
+    assert float(empty.cost(learner._told[None, :])[0]) == 0.0
+
+
+def test_a_slice_of_a_score_is_the_work_it_was_given() -> None:
+    """A scalar score yields after each `units` / (20 x segments) horizons (at least one), and
+    unsliced (infinite units) never; a vector score after each `units` / (candidates x
+    horizons + 800) segments (at least one), and once at the end of the batch (unsliced: only
+    then)."""
+    import math
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    _, problem = _problem_of_a_manoeuvre(told)
+    n, segments = len(problem.t0), problem.segments
+
+    def slices(steps: Any) -> int:
+        count = 0
+        while True:
+            try:
+                next(steps)
+            except StopIteration:
+                return count
+            count += 1
+
+    for per in (1, 3, 7):
+        assert slices(problem.sliced_exact_cost(told, 20.0 * segments * per)) == math.ceil(n / per) - 1
+    assert slices(problem.sliced_exact_cost(told, 1.0)) == n - 1  # at least one horizon a slice
+    assert slices(problem.sliced_exact_cost(told, math.inf)) == 0
+    candidates = np.array([problem.told] * 4)
+    per_pass = 4 * n + 800
+    counts = [slices(problem.sliced_cost(candidates, per_pass * per + 0.5)) for per in (1, 2, segments)]
+    assert counts[0] > counts[1] > counts[2] == 1, counts  # one segment a slice, two, all
+    assert slices(problem.sliced_cost(candidates, 1.0)) == counts[0]  # at least one segment a slice
+    assert slices(problem.sliced_cost(candidates, math.inf)) == 1
