@@ -3,6 +3,7 @@ a slice is a bounded share of the work (a whole batch took 25-50 ms per call at 
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import replace
 from typing import Any
 
@@ -914,6 +915,8 @@ def test_candidates_are_bounded_and_brake_as_pinned() -> None:
     p = np.array([[0.5, math.log(0.2), 0.0, math.log(6.0), 0.0, 0.0], [0.0, math.log(0.05), 9.0, 0.0, 0.0, 0.0]])
     free = learner._bound(p, None)
     assert free[0, 0] == learner._upper[0] and free[1, 2] == learner._upper[2] and free[0, 1] == p[0, 1]
+    low = learner._bound(-10.0 * np.ones((1, 6)), None)
+    assert np.array_equal(low[0], learner._lower)
     pinned = learner._bound(p, math.log(0.1))
     assert np.exp(pinned[:, 1] + pinned[:, 2]) == pytest.approx([0.1, 0.1])
     assert np.array_equal(p[1], [0.0, math.log(0.05), 9.0, 0.0, 0.0, 0.0])  # the input untouched
@@ -933,7 +936,7 @@ def test_braking_is_pinned_to_the_told_constant_until_three_horizons_show_it() -
 
     learner = _esc_learner()
     assert learner._braking_pin() is None  # no data
-    learner._data.extend([_horizon_row(1.0, 0.5)] * 10)
+    learner._data.extend([_horizon_row(1.0, 0.5)] * 10 + [_horizon_row(0.0, -0.5)] * 3)  # backwards from rest
     assert learner._braking_pin() == pytest.approx(math.log(0.10))
     learner._data.extend([_horizon_row(1.0, -0.16), _horizon_row(-1.0, 0.16)])
     learner._data.append(_horizon_row(2.0, -0.25))  # exactly at its threshold: not braking
@@ -1138,20 +1141,20 @@ def test_a_horizon_the_model_misses_by_far_calls_for_a_refit_now() -> None:
 def test_old_commands_are_dropped_two_seconds_before_the_oldest_horizon() -> None:
     """The commands kept reach 2 s before the oldest horizon kept (before any horizon: before
     the newest message), and always the one in effect then."""
-    sent = (-5.0, -4.0, -3.0, 0.0, 0.3, 0.6)
+    sent = (-5.0, -4.0, -3.0, 1.0, 1.3, 1.6)
     learner = _esc_learner()
     for t in sent:
         learner.command(t, 1.0 + t / 10)
-    _observe_motion(learner, [0.025 * k for k in range(9)], 2.0)
-    assert [t for t, _ in learner._commands] == [-3.0, 0.0, 0.3, 0.6]
-    assert learner._data[0][0] == 0.0
-    _observe_motion(learner, [2.5], 2.0)  # 2.5 s on, the oldest horizon still starts at 0
-    assert [t for t, _ in learner._commands] == [-3.0, 0.0, 0.3, 0.6]
+    _observe_motion(learner, [1.0 + 0.025 * k for k in range(9)], 5.0)  # from 5 m/s at 1 s
+    assert [t for t, _ in learner._commands] == [-3.0, 1.0, 1.3, 1.6]
+    assert learner._data[0][:2] == (1.0, 5.0)
+    _observe_motion(learner, [3.5], 5.0)  # 2.5 s on, the oldest horizon still starts at 1 s
+    assert [t for t, _ in learner._commands] == [-3.0, 1.0, 1.3, 1.6]
     fresh = _esc_learner()
     for t in sent:
         fresh.command(t, 1.0 + t / 10)
-    fresh.observe(2.5, 0.0, 0.0)  # no horizon yet: 2 s before this message
-    assert [t for t, _ in fresh._commands] == [0.3, 0.6]
+    fresh.observe(3.5, 0.0, 0.0)  # no horizon yet: 2 s before this message
+    assert [t for t, _ in fresh._commands] == [1.3, 1.6]
 
 
 def test_a_fit_starts_when_enough_new_horizons_are_due() -> None:
@@ -1390,7 +1393,7 @@ def test_a_steady_cruise_is_kept_for_the_gain_one_per_horizon() -> None:
     overlap (the next starts where the last ended, or later); nothing else is kept."""
     for v0, v1, kept in (
         (1.0, 1.0, 1), (0.2, 0.2, 1), (0.19, 0.19, 0), (-1.0, -1.0, 1), (-1.0, -1.026, 0),
-        (1.0, 1.024, 1), (1.0, 1.026, 0), (1.0, 0.977, 1), (1.0, 0.974, 0),
+        (1.0, 1.024, 1), (1.0, 1.026, 0), (1.0, 0.977, 1), (1.0, 0.974, 0), (2.0, 2.045, 1), (2.0, 2.047, 0),
     ):  # fmt: skip
         learner = _one_horizon(v0, v1)
         assert (len(learner._data), len(learner._cruise)) == (0, kept), (v0, v1)
@@ -1573,3 +1576,13 @@ def test_a_slice_of_a_score_is_the_work_it_was_given() -> None:
     assert counts[0] > counts[1] > counts[2] == 1, counts  # one segment a slice, two, all
     assert slices(problem.sliced_cost(candidates, 1.0)) == counts[0]  # at least one segment a slice
     assert slices(problem.sliced_cost(candidates, math.inf)) == 1
+
+
+def test_a_command_is_recorded_once_and_a_reversal_always() -> None:
+    """The same command again (to the last bits) adds no entry; its opposite is a new one."""
+    learner = _esc_learner()
+    learner.command(0.0, 2.0)
+    learner.command(0.1, 2.0)
+    learner.command(0.2, -2.0)
+    learner.command(0.3, -2.0 * (1.0 + 1e-12))
+    assert learner._commands == deque([(0.0, 2.0), (0.2, -2.0)])
