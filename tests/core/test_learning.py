@@ -904,6 +904,8 @@ def test_the_learners_bounds_follow_the_told_dead_time_and_period() -> None:
     assert list(learner._upper[1:]) == pytest.approx(upper)
     huge = _esc_learner(loop=FirstOrder(5.0, 5.0, 6.0, max_command=8.0))  # beyond 3 s: the told model clipped in
     assert huge._told[1] == pytest.approx(math.log(3.0))
+    tiny = _esc_learner(loop=FirstOrder(0.0005, 0.0005, 0.3, max_command=8.0))  # below 0.8 ms and 0.5 m/s^2
+    assert tiny._told[1] == pytest.approx(math.log(0.0008)) and tiny._told[3] == pytest.approx(math.log(0.5))
 
 
 def test_candidates_are_bounded_and_brake_as_pinned() -> None:
@@ -1586,3 +1588,17 @@ def test_a_command_is_recorded_once_and_a_reversal_always() -> None:
     learner.command(0.2, -2.0)
     learner.command(0.3, -2.0 * (1.0 + 1e-12))
     assert learner._commands == deque([(0.0, 2.0), (0.2, -2.0)])
+
+
+def test_the_learner_keeps_the_newest_240_horizons_and_40_cruises() -> None:
+    """A car that lives long: the oldest horizons and cruises go first, so the memory and a
+    fit's work stay bounded."""
+    from f110nav import Latency
+
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    cruise = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
+    for k in range(8):
+        _feed(learner, told, dead_time=0.08, told_dead_time=0.08, start=5.0 * k, levels=cruise)
+    assert len(learner._data) == learning._WINDOW == 240 and len(learner._cruise) == learning._CRUISE == 40
+    assert learner._data[0][0] > 5.0 and learner._cruise[0][0] > 5.0
