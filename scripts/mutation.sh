@@ -68,6 +68,6 @@ for line in sys.stdin:
   if [ -n "${MUTATION_SURVIVORS:-}" ]; then
     mkdir -p "$MUTATION_SURVIVORS"
     (cd "$WORK/tree" && "$VENV/bin/mutmut" results 2>/dev/null | only | awk -F': ' '$NF == "survived" {print $1}' | sed 's/^ *//' |
-      while read -r name; do "$VENV/bin/mutmut" show "$name" > "$MUTATION_SURVIVORS/$name.diff" 2>&1; done)
+      while read -r name; do "$VENV/bin/mutmut" show "$name" < /dev/null > "$MUTATION_SURVIVORS/$name.diff" 2>&1; done)
   fi
 done
