@@ -1489,12 +1489,14 @@ def test_a_fit_before_any_braking_keeps_the_told_braking_constant(full: bool) ->
         assert list(best[4:]) == list(learner._told[4:])
 
 
-def _problem_of_a_manoeuvre(told: FirstOrder) -> tuple[learning.CarLearner, learning._Problem]:
+def _problem_of_a_manoeuvre(
+    told: FirstOrder, levels: tuple[tuple[float, float], ...] = _MANOEUVRE
+) -> tuple[learning.CarLearner, learning._Problem]:
     """A learner fed one manoeuvre of a car 25 % slower than told, and the problem of its fit."""
     from f110nav import Latency
 
     learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
-    _feed(learner, FirstOrder(0.2, 0.12, 6.0, max_command=8.0), dead_time=0.1, told_dead_time=0.08)
+    _feed(learner, FirstOrder(0.2, 0.12, 6.0, max_command=8.0), dead_time=0.1, told_dead_time=0.08, levels=levels)
     data = np.array(learner._data)
     noise = np.ones(len(data))
     problem = learning._Problem(
@@ -1506,11 +1508,18 @@ def _problem_of_a_manoeuvre(told: FirstOrder) -> tuple[learning.CarLearner, lear
 def test_a_family_member_scores_as_the_loop_it_stands_for() -> None:
     """The vector score of a candidate at the told dead time (no gain, no slow start) is the
     scalar score of the loop `_as_loop` makes of it, plus the prior: the same horizons pushed
-    through the same commands, braking constants clipped alike (0.8 ms .. 3 s)."""
+    through the same commands (clamped alike to the car's 8 m/s), braking constants clipped
+    alike (0.8 ms .. 3 s)."""
+    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    beyond = ((0.3, 0.0), (1.5, 9.0), (3.0, 0.0), (4.0, -9.0), (5.0, 0.0))  # commands past the 8 m/s clamp
+    for levels in (_MANOEUVRE, beyond):
+        _scores_alike(told, levels)
+
+
+def _scores_alike(told: FirstOrder, levels: tuple[tuple[float, float], ...]) -> None:
     import math
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner, problem = _problem_of_a_manoeuvre(told)
+    learner, problem = _problem_of_a_manoeuvre(told, levels)
     ln = math.log
     for tau_up, ratio, sat in (
         (0.15, 2 / 3, 6.0),
