@@ -1512,7 +1512,8 @@ def test_a_family_member_scores_as_the_loop_it_stands_for() -> None:
     alike (0.8 ms .. 3 s)."""
     told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
     beyond = ((0.3, 0.0), (1.5, 9.0), (3.0, 0.0), (4.0, -9.0), (5.0, 0.0))  # commands past the 8 m/s clamp
-    for levels in (_MANOEUVRE, beyond):
+    at_once = ((1.0, 1.0), (2.0, 0.0), (5.0, 0.0))  # moving under the first command recorded
+    for levels in (_MANOEUVRE, beyond, at_once):
         _scores_alike(told, levels)
 
 
