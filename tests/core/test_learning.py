@@ -1612,3 +1612,20 @@ def test_the_learner_keeps_the_newest_240_horizons_and_40_cruises() -> None:
         _feed(learner, told, dead_time=0.08, told_dead_time=0.08, start=5.0 * k, levels=cruise)
     assert len(learner._data) == learning._WINDOW == 240 and len(learner._cruise) == learning._CRUISE == 40
     assert learner._data[0][0] > 5.0 and learner._cruise[0][0] > 5.0
+
+
+def test_a_surprise_allows_three_percent_of_the_speeds_change() -> None:
+    """The variance a surprise is judged against counts the model's 3 % of the speed's change
+    over the horizon, not of the speeds: from 1 m/s a step to 2.5 m/s the told loop puts at
+    2.105 m/s after 0.2 s, and 0.33 m/s short of that is a surprise (35 x the variance; it would
+    be 11.5 x with 3 % of the speeds' sum)."""
+    import math
+
+    told = FirstOrder(0.15, 0.10, 50.0, max_command=8.0)
+    learner = _esc_learner(loop=told)
+    learner.command(-5.0, 1.0)
+    learner.command(0.0, 2.5)
+    v1 = 2.5 - 1.5 * math.exp(-0.2 / 0.15) - 0.33
+    learner.observe(0.0, 0.0, 1.0)
+    learner.observe(0.2, 0.1 * (1.0 + v1), v1)
+    assert len(learner._data) == 1 and learner._new == learning._REFIT_AFTER
