@@ -121,18 +121,38 @@ def test_the_vector_loop_moves_as_the_scalar_loop_at_its_edges() -> None:
         assert dist[0, k] == pytest.approx(want_d, rel=1e-12, abs=1e-15), EDGES[k]
 
 
-def _learner(period: float) -> learning.CarLearner:
-    from f110nav import Latency, RateLimited
+#: The ESC car's loop as told (first order, 150 / 100 ms, 6 m/s^2, an 8 m/s clamp).
+_ESC = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+#: A manoeuvre with a 2 s cruise at 1.5 m/s (what shows the odometry's gain): (until [s], command).
+_CRUISE_LEVELS = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
+
+
+def _learner(loop: Any = None, latency: Any = None, period: float = 0.025) -> learning.CarLearner:
+    """A learner told `loop` (default: the ESC loop) and `latency` (default 85 + 85 ms)."""
+    from f110nav import Latency
     from f110nav.core.odometry_noise import OdometryNoise
 
-    return learning.CarLearner(RateLimited(9.0), Latency(0.02, 0.02), period, noise=OdometryNoise(0.001, 0.01, 0.001))
+    return learning.CarLearner(
+        _ESC if loop is None else loop,
+        Latency(0.085, 0.085) if latency is None else latency,
+        period,
+        noise=OdometryNoise(0.001, 0.02, 0.004),
+    )
+
+
+def _stepped(learner: learning.CarLearner, to: float) -> None:
+    """Commands as sent: at rest since long before, then a step to `to` [m/s] taking effect at t = 0."""
+    learner.command(-5.0, 0.0)
+    learner.command(0.0, to)
 
 
 def test_fast_commands_are_recorded_one_per_five_milliseconds() -> None:
     """At 1 kHz a horizon spanned 250 commands; the learner keeps one entry per 5 ms, the mean
     of the commands in it, and a command at the same instant replaces the one before (the car
     follows the later one). Commands 5 ms apart or more (200 Hz and slower) are all kept."""
-    fast = _learner(0.001)
+    from f110nav import Latency, RateLimited
+
+    fast = _learner(RateLimited(9.0), Latency(0.02, 0.02), 0.001)
     for k in range(12):
         fast.command(1.0 + 0.001 * k, 0.1 * k)
     assert [t for t, _ in fast._commands] == pytest.approx([1.0, 1.005, 1.010])
@@ -143,7 +163,7 @@ def test_fast_commands_are_recorded_one_per_five_milliseconds() -> None:
     fast.command(1.020, 2.0)
     fast.command(1.020, 3.0)
     assert fast._commands[-1] == (1.020, 3.0)
-    slow = _learner(0.005)
+    slow = _learner(RateLimited(9.0), Latency(0.02, 0.02), 0.005)
     for k in range(12):
         slow.command(1.0 + 0.005 * k, 0.1 * k)
     assert len(slow._commands) == 12
@@ -719,9 +739,8 @@ def test_one_full_fit_reads_the_odometry_gain_off_a_cruise() -> None:
     from f110nav.core.speed_loop import Scaled
 
     car = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    cruise = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
     learner = learning.CarLearner(car, Latency(0.0, 0.1), 0.025, noise=OdometryNoise(0.0002, 0.01, 0.001))
-    _feed(learner, car, dead_time=0.1, told_dead_time=0.1, levels=cruise, gain=0.97)
+    _feed(learner, car, dead_time=0.1, told_dead_time=0.1, levels=_CRUISE_LEVELS, gain=0.97)
     assert len(learner._cruise) >= learning._MIN_HORIZONS
     _fit(learner, full=True)
     model = learner.model()
@@ -739,18 +758,6 @@ def test_one_full_fit_reads_the_odometry_gain_off_a_cruise() -> None:
 
 
 # -- the learner's parts, one by one ------------------------------------------------------------
-
-
-def _esc_learner(loop: Any = None, latency: Any = None, period: float = 0.025) -> learning.CarLearner:
-    from f110nav import Latency
-    from f110nav.core.odometry_noise import OdometryNoise
-
-    return learning.CarLearner(
-        FirstOrder(0.15, 0.10, 6.0, max_command=8.0) if loop is None else loop,
-        Latency(0.085, 0.085) if latency is None else latency,
-        period,
-        noise=OdometryNoise(0.001, 0.02, 0.004),
-    )
 
 
 def test_a_learned_model_as_json_and_as_a_line() -> None:
@@ -798,7 +805,7 @@ def test_parameters_become_a_clean_loop() -> None:
 
     from f110nav.core.speed_loop import RateLimited, Scaled
 
-    learner = _esc_learner()
+    learner = _learner()
 
     def loop(tau_up: float, ratio: float = 1.0, sat: float = 6.0, rest: float = 1.0, gain: float = 1.0) -> Any:
         return learner._as_loop(np.log(np.array([1.0, tau_up, ratio, sat, rest, gain])))
@@ -888,13 +895,13 @@ def test_the_learners_bounds_follow_the_told_dead_time_and_period() -> None:
     from f110nav import Latency
     from f110nav.core.speed_loop import RateLimited
 
-    learner = _esc_learner(latency=Latency(0.085, 0.085), period=0.025)
+    learner = _learner(latency=Latency(0.085, 0.085), period=0.025)
     assert learner._lower[0] == pytest.approx(-0.102) and learner._upper[0] == pytest.approx(0.102)
     assert learner._horizon == pytest.approx(0.195)
-    short = _esc_learner(latency=Latency(0.0, 0.03), period=0.05)  # two periods: 0.1 s
+    short = _learner(latency=Latency(0.0, 0.03), period=0.05)  # two periods: 0.1 s
     assert short._lower[0] == pytest.approx(-0.035) and short._upper[0] == pytest.approx(0.1)
     assert short._horizon == pytest.approx(0.1)
-    none = _esc_learner(loop=RateLimited(9.0), latency=Latency(), period=0.01)
+    none = _learner(loop=RateLimited(9.0), latency=Latency(), period=0.01)
     assert none._lower[0] == pytest.approx(-0.005) and none._upper[0] == pytest.approx(0.02)
     assert none._horizon == pytest.approx(0.05)
     assert list(learner._lower[1:]) == pytest.approx(
@@ -902,9 +909,9 @@ def test_the_learners_bounds_follow_the_told_dead_time_and_period() -> None:
     )
     upper = [math.log(3.0), math.log(20.0), math.log(80.0), 0.0, math.log(1.25)]
     assert list(learner._upper[1:]) == pytest.approx(upper)
-    huge = _esc_learner(loop=FirstOrder(5.0, 5.0, 6.0, max_command=8.0))  # beyond 3 s: the told model clipped in
+    huge = _learner(loop=FirstOrder(5.0, 5.0, 6.0, max_command=8.0))  # beyond 3 s: the told model clipped in
     assert huge._told[1] == pytest.approx(math.log(3.0))
-    tiny = _esc_learner(loop=FirstOrder(0.0005, 0.0005, 0.3, max_command=8.0))  # below 0.8 ms and 0.5 m/s^2
+    tiny = _learner(loop=FirstOrder(0.0005, 0.0005, 0.3, max_command=8.0))  # below 0.8 ms and 0.5 m/s^2
     assert tiny._told[1] == pytest.approx(math.log(0.0008)) and tiny._told[3] == pytest.approx(math.log(0.5))
 
 
@@ -913,7 +920,7 @@ def test_candidates_are_bounded_and_brake_as_pinned() -> None:
     ratio follows its own speeding-up constant); every parameter is clipped into the bounds."""
     import math
 
-    learner = _esc_learner()
+    learner = _learner()
     p = np.array([[0.5, math.log(0.2), 0.0, math.log(6.0), 0.0, 0.0], [0.0, math.log(0.05), 9.0, 0.0, 0.0, 0.0]])
     free = learner._bound(p, None)
     assert free[0, 0] == learner._upper[0] and free[1, 2] == learner._upper[2] and free[0, 1] == p[0, 1]
@@ -936,7 +943,7 @@ def test_braking_is_pinned_to_the_told_constant_until_three_horizons_show_it() -
 
     from f110nav.core.speed_loop import RateLimited, Scaled
 
-    learner = _esc_learner()
+    learner = _learner()
     assert learner._braking_pin() is None  # no data
     learner._data.extend([_horizon_row(1.0, 0.5)] * 10 + [_horizon_row(0.0, -0.5)] * 3)  # backwards from rest
     assert learner._braking_pin() == pytest.approx(math.log(0.10))
@@ -945,10 +952,10 @@ def test_braking_is_pinned_to_the_told_constant_until_three_horizons_show_it() -
     assert learner._braking_pin() == pytest.approx(math.log(0.10))
     learner._data.append(_horizon_row(2.0, -0.26))
     assert learner._braking_pin() is None
-    scaled = _esc_learner(loop=Scaled(FirstOrder(0.15, 0.12, 6.0), 0.97))
+    scaled = _learner(loop=Scaled(FirstOrder(0.15, 0.12, 6.0), 0.97))
     scaled._data.append(_horizon_row(1.0, 0.5))
     assert scaled._braking_pin() == pytest.approx(math.log(0.12))
-    rate_limited = _esc_learner(loop=RateLimited(9.0))
+    rate_limited = _learner(loop=RateLimited(9.0))
     rate_limited._data.append(_horizon_row(1.0, 0.5))
     assert rate_limited._braking_pin() is None
 
@@ -959,20 +966,20 @@ def test_a_horizon_is_informative_only_if_a_command_could_change_the_speed_visib
     of the speed noise and 1 % of the speed; no command yet: nothing to learn."""
     import math
 
-    learner = _esc_learner()
+    learner = _learner()
     visible = 3.0 * math.sqrt(learner.noise.speed_var(2.0)) + 0.02
     assert not learner._informative(0.0, 1.0, 2.0)  # no command
     learner.command(0.0, 2.0)
     assert not learner._informative(0.5, 1.0, 2.0)  # a steady cruise at its command
     for share, seen in ((1.01, True), (0.99, False), (-1.01, True), (-0.99, False)):
-        away = _esc_learner()
+        away = _learner()
         away.command(0.0, 2.0 + share * visible)
         assert away._informative(0.5, 1.0, 2.0) == seen, share
     learner.command(0.8, 2.0 + 1.01 * visible)  # a step within the horizon
     assert learner._informative(0.5, 1.0, 2.0) and not learner._informative(0.5, 0.79, 2.0)
     assert learner._informative(0.9, 1.0, 2.0)  # its own start's command counts
     for share, seen in ((0.6, True), (0.45, False)):  # each level within sight of the start, apart by 1.2 / 0.9
-        levels = _esc_learner()
+        levels = _learner()
         levels.command(0.0, 2.0 - share * visible)
         levels.command(0.8, 2.0 + share * visible)
         assert levels._informative(0.5, 1.0, 2.0) == seen, share
@@ -983,7 +990,7 @@ def test_the_noise_the_data_show_and_a_horizons_miss_variance() -> None:
     """`_noise_share`: the score of the model in use, within [0.05, 1], once the fit saw two
     fits' worth of horizons (else, and before any fit, the whole configured noise).
     `_miss_var`: both speed readings' noise, 3 % of the change, the ends' time error."""
-    learner = _esc_learner()
+    learner = _learner()
     assert learner._noise_share() == 1.0
     learner._fitted_on, learner._score_told = 12, 0.3
     assert learner._noise_share() == pytest.approx(0.3)
@@ -1003,7 +1010,7 @@ def test_what_the_controller_reads_of_the_learner() -> None:
     """`confirmed` needs a score of at most 4 on at least 12 horizons (a learned model also
     two fits that agree); `offset` is the learned dead-time offset while active, else 0;
     `loop()` is the told loop until then, and the learned one cached while it stands."""
-    learner = _esc_learner()
+    learner = _learner()
     assert not learner.confirmed and learner.offset == 0.0 and learner.loop() is learner.told_loop
     learner._fitted_on, learner._score_told = 12, 4.0
     assert learner.confirmed
@@ -1018,7 +1025,7 @@ def test_what_the_controller_reads_of_the_learner() -> None:
     learner._settled = True
     assert learner.confirmed
     first = learner.loop()
-    assert learner.loop() is first and first == FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    assert learner.loop() is first and first == _ESC
     learner._best[1] += 0.1
     assert learner.loop() is not first and learner.loop().tau_up == pytest.approx(0.15 * np.exp(0.1))
 
@@ -1027,7 +1034,7 @@ def test_odometry_out_of_order_or_across_a_jump_makes_no_horizon() -> None:
     """`observe`: a message no later than the last is dropped; a horizon's distance beyond
     5 cm + what its two speeds allow is a jump, which leaves only the newest message to start
     from; `shift` moves what is kept to a new goal's arc and `forget_recent` drops it."""
-    learner = _esc_learner()
+    learner = _learner()
     learner.command(-1.0, 1.0)
     for k in range(12):  # 1 m/s, steady: cruise horizons only (none informative)
         learner.observe(0.025 * k, 0.025 * k, 1.0)
@@ -1037,7 +1044,7 @@ def test_odometry_out_of_order_or_across_a_jump_makes_no_horizon() -> None:
     learner.shift(-0.5)
     assert [r[1] for r in learner._recent] == pytest.approx([0.025 * k - 0.5 for k in range(12 - kept, 12)])
     cruises = len(learner._cruise)
-    learner.observe(0.3, 0.3 - 0.5 + 0.051 + 0.0, 1.0)  # 5.1 cm ahead of the motion: a jump
+    learner.observe(0.3, 0.3 - 0.5 + 0.051, 1.0)  # 5.1 cm ahead of the motion: a jump
     assert len(learner._recent) == 1 and len(learner._cruise) == cruises
     learner.forget_recent()
     assert not learner._recent
@@ -1054,10 +1061,9 @@ def test_a_horizon_row_is_what_its_two_ends_measured() -> None:
     period: 0.195 s) back to the newest; its row holds both ends' times and speeds, the change
     and the distance, and the variance the ends' time errors add (each end's time variance
     times the odometry's own acceleration, or speed, there, squared)."""
-    learner = _esc_learner()
+    learner = _learner()
     learner.noise.time_std = 0.01
-    learner.command(-5.0, 0.0)
-    learner.command(0.0, 1.0)
+    _stepped(learner, 1.0)
     _observe_motion(learner, [0.025 * k for k in range(8)], 2.0)  # up to 0.175 s: no horizon yet
     assert not learner._data
     _observe_motion(learner, [0.2], 2.0)
@@ -1078,11 +1084,11 @@ def test_a_horizon_row_is_what_its_two_ends_measured() -> None:
 def test_a_horizon_starts_only_under_commands_the_learner_sent() -> None:
     """No horizon whose start lies within the dead-time search (0.102 s) of the first command
     recorded: what was in effect before it is unknown."""
-    learner = _esc_learner()
+    learner = _learner()
     learner.command(0.0, 1.0)
     _observe_motion(learner, [0.025 * k for k in range(14)], 2.0)  # horizons from 0 .. 0.125 s
     assert [row[0] for row in learner._data] == pytest.approx([0.125])  # the first 0.102 s past 0.0 (+ the grid)
-    sent_earlier = _esc_learner()
+    sent_earlier = _learner()
     sent_earlier.command(-0.11, 0.0)
     sent_earlier.command(0.0, 1.0)
     _observe_motion(sent_earlier, [0.025 * k for k in range(14)], 2.0)
@@ -1094,46 +1100,41 @@ def test_a_horizon_the_model_misses_by_far_calls_for_a_refit_now() -> None:
     at once (20 new horizons' worth), unless a fit is under way; one it explains counts once."""
     import math
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    told = _ESC
     times = [0.025 * k for k in range(9)]
-    as_told = _esc_learner(loop=told)
-    as_told.command(-5.0, 0.0)
-    as_told.command(0.0, 1.0)
+    as_told = _learner(loop=told)
+    _stepped(as_told, 1.0)
     for t in times:  # the told loop's own response to the step, exactly
         as_told.observe(t, t - 0.15 * (1.0 - math.exp(-t / 0.15)), 1.0 - math.exp(-t / 0.15))
     assert len(as_told._data) == 1 and as_told._new == 1
-    slower = _esc_learner(loop=told)
-    slower.command(-5.0, 0.0)
-    slower.command(0.0, 1.0)
+    slower = _learner(loop=told)
+    _stepped(slower, 1.0)
     _observe_motion(slower, times, 2.0)  # 0.4 m/s after 0.2 s, where the told loop is at 0.74
     assert len(slower._data) == 1 and slower._new == learning._REFIT_AFTER
-    busy = _esc_learner(loop=told)
-    busy.command(-5.0, 0.0)
-    busy.command(0.0, 1.0)
+    busy = _learner(loop=told)
+    _stepped(busy, 1.0)
     busy._fit = iter(())
     _observe_motion(busy, times, 2.0)
     assert busy._new == 1
-    faster = _esc_learner(loop=told)
-    faster.command(-5.0, 0.0)
-    faster.command(0.0, 1.0)
+    faster = _learner(loop=told)
+    _stepped(faster, 1.0)
     _observe_motion(faster, times, 5.0)  # 1.0 m/s after 0.2 s: ahead of the told loop
     assert faster._new == learning._REFIT_AFTER
 
     def told_response(learner: learning.CarLearner, late: float, error: float) -> None:
-        learner.command(-5.0, 0.0)
-        learner.command(0.0, 1.0)
+        _stepped(learner, 1.0)
         for t in times:  # the told loop, `late` [s] late, its last speed `error` off
             x = max(t - late, 0.0)
             v = 1.0 - math.exp(-x / 0.15) + (error if t == times[-1] else 0.0)
             learner.observe(t, x - 0.15 * (1.0 - math.exp(-x / 0.15)), v)
 
-    active = _esc_learner(loop=told)  # the learned dead time 100 ms longer: predicted from 100 ms earlier
+    active = _learner(loop=told)  # the learned dead time 100 ms longer: predicted from 100 ms earlier
     active._active, active._best = True, active._told.copy()
     active._best[0] = 0.1
     told_response(active, 0.1, 0.0)
     assert len(active._data) == 1 and active._new == 1
     for share, new in ((None, 1), (0.05, learning._REFIT_AFTER)):  # a miss of ~4 x the noise
-        near = _esc_learner(loop=told)
+        near = _learner(loop=told)
         if share is not None:  # the data show a twentieth of the noise configured
             near._fitted_on, near._score_told = 12, share
         told_response(near, 0.0, 0.062)
@@ -1144,7 +1145,7 @@ def test_old_commands_are_dropped_two_seconds_before_the_oldest_horizon() -> Non
     """The commands kept reach 2 s before the oldest horizon kept (before any horizon: before
     the newest message), and always the one in effect then."""
     sent = (-5.0, -4.0, -3.0, 1.0, 1.3, 1.6)
-    learner = _esc_learner()
+    learner = _learner()
     for t in sent:
         learner.command(t, 1.0 + t / 10)
     _observe_motion(learner, [1.0 + 0.025 * k for k in range(9)], 5.0)  # from 5 m/s at 1 s
@@ -1152,7 +1153,7 @@ def test_old_commands_are_dropped_two_seconds_before_the_oldest_horizon() -> Non
     assert learner._data[0][:2] == (1.0, 5.0)
     _observe_motion(learner, [3.5], 5.0)  # 2.5 s on, the oldest horizon still starts at 1 s
     assert [t for t, _ in learner._commands] == [-3.0, 1.0, 1.3, 1.6]
-    fresh = _esc_learner()
+    fresh = _learner()
     for t in sent:
         fresh.command(t, 1.0 + t / 10)
     fresh.observe(3.5, 0.0, 0.0)  # no horizon yet: 2 s before this message
@@ -1165,8 +1166,8 @@ def test_a_fit_starts_when_enough_new_horizons_are_due() -> None:
     any new horizon. A fit started resets the count, and `step` is True when it finishes."""
     from f110nav import Latency
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    told = _ESC
+    learner = _learner(loop=told, latency=Latency(0.0, 0.08))
     _feed(learner, told, dead_time=0.08, told_dead_time=0.08)
     rows = list(learner._data)
     assert len(rows) > 40
@@ -1204,8 +1205,8 @@ def test_a_fit_under_way_restarts_when_the_calls_come_twice_as_fast() -> None:
     only), and counts as due at once."""
     from f110nav import Latency
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    told = _ESC
+    learner = _learner(loop=told, latency=Latency(0.0, 0.08))
     _feed(learner, told, dead_time=0.08, told_dead_time=0.08)
     learner._new = 6
     learner.step(full=False)
@@ -1227,8 +1228,8 @@ def test_the_model_and_the_lead_are_computed_once_per_fit() -> None:
     until a fit (or another model in use) changes it."""
     from f110nav import Latency
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    told = _ESC
+    learner = _learner(loop=told, latency=Latency(0.0, 0.08))
     before = learner.model()
     assert learner.model() is before and before.samples == 0
     lead = learner.lead_loop(told, known=False, current=True)
@@ -1248,7 +1249,7 @@ def test_a_horizon_reaches_exactly_one_horizon_back() -> None:
     from f110nav import Latency
     from f110nav.core.speed_loop import RateLimited
 
-    learner = _esc_learner(loop=RateLimited(9.0), latency=Latency(0.0, 0.0625), period=0.0625)
+    learner = _learner(loop=RateLimited(9.0), latency=Latency(0.0, 0.0625), period=0.0625)
     assert learner._horizon == 0.125
     learner.command(-1.0, 0.0)
     learner.command(0.0, 2.0)
@@ -1262,7 +1263,7 @@ def test_a_horizon_reaches_exactly_one_horizon_back() -> None:
 
 def test_the_model_states_its_confidence_as_the_inverse_of_its_fit() -> None:
     """Confidence 1 / the learned fit's score (at most 1), 0 before any fit."""
-    learner = _esc_learner()
+    learner = _learner()
     learner._score_learned, learner._fitted_on = 4.0, 20
     assert learner.model().confidence == 0.25
     learner._model, learner._score_learned = None, 0.5
@@ -1272,7 +1273,7 @@ def test_the_model_states_its_confidence_as_the_inverse_of_its_fit() -> None:
 def test_the_slower_lead_keeps_the_clamp_and_the_rest_regime() -> None:
     """A third of the lag, three times the saturation, the same gain from rest, the learner's
     command clamp and the plain loop's rest speed."""
-    learner = _esc_learner(loop=FirstOrder(0.15, 0.12, 6.0, max_command=8.0))
+    learner = _learner(loop=FirstOrder(0.15, 0.12, 6.0, max_command=8.0))
     lead = learner._slower_lead(FirstOrder(0.3, 0.09, 4.0, rest_gain=0.5, rest_speed=0.2))
     assert lead == FirstOrder(0.3 / 3.0, 0.09 / 3.0, 12.0, max_command=8.0, rest_gain=0.5, rest_speed=0.05)
 
@@ -1283,10 +1284,9 @@ def test_misses_is_the_mean_squared_speed_miss_in_noise_units() -> None:
     variance, averaged, over the noise share."""
     import math
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner = _esc_learner(loop=told)
-    learner.command(-5.0, 0.0)
-    learner.command(0.0, 0.8)  # below the saturation's reach (6 m/s^2 x 0.15 s): exponential
+    told = _ESC
+    learner = _learner(loop=told)
+    _stepped(learner, 0.8)  # below the saturation's reach (6 m/s^2 x 0.15 s): exponential
     rows = [(0.0, 0.0, 0.2, 0.4, 0.04, 0.4, 1e-4, 0.0), (0.1, 0.2, 0.3, 0.5, 0.1, 0.7, 0.0, 0.0)]
     learner._data.extend(rows)
 
@@ -1301,9 +1301,8 @@ def test_misses_is_the_mean_squared_speed_miss_in_noise_units() -> None:
     assert learner.misses(told, horizons=1) == pytest.approx(second, rel=1e-9)
     assert learner.misses(told, horizons=2) == pytest.approx((first + second) / 2, rel=1e-9)
     assert learner.misses(told) == pytest.approx((first + second) / 2, rel=1e-9)  # all there are
-    more = _esc_learner(loop=told)
-    more.command(-5.0, 0.0)
-    more.command(0.0, 0.8)
+    more = _learner(loop=told)
+    _stepped(more, 0.8)
     more._data.extend([rows[0]] * 2 + [rows[1]] * 4)
     assert more.misses(told) == pytest.approx(second, rel=1e-9)  # the newest four by default
     learner._fitted_on, learner._score_told = 12, 0.5
@@ -1344,9 +1343,8 @@ def test_each_end_of_a_horizon_is_read_off_by_its_own_time_error_and_acceleratio
     acceleration between the first two messages, squared, plus the last message's times the
     acceleration between the last two (here they differ: v = 0.5 + 10 t^2, time errors 10 / 30
     ms); the distance's, each end's time variance times its speed squared."""
-    learner = _esc_learner()
-    learner.command(-5.0, 0.0)
-    learner.command(0.0, 1.0)
+    learner = _learner()
+    _stepped(learner, 1.0)
     times = [0.025 * k for k in range(9)]
     for k, t in enumerate(times):
         learner.noise.time_std = 0.01 if k == 0 else (0.03 if k == len(times) - 1 else 0.02)
@@ -1364,9 +1362,8 @@ def test_a_jump_is_a_distance_no_motion_between_the_two_speeds_explains() -> Non
     newest message alone is kept, to start the next horizon from."""
 
     def after(miss: float) -> tuple[int, list[float]]:
-        learner = _esc_learner()
-        learner.command(-5.0, 0.0)
-        learner.command(0.0, 1.5)
+        learner = _learner()
+        _stepped(learner, 1.5)
         learner.observe(0.0, 0.0, 0.5)
         learner.observe(0.1, 0.1, 1.0)
         learner.observe(0.2, 0.2 + miss, 1.5)
@@ -1381,7 +1378,7 @@ def test_a_jump_is_a_distance_no_motion_between_the_two_speeds_explains() -> Non
 def _one_horizon(v0: float, v1: float, commands: tuple[tuple[float, float], ...] = ()) -> learning.CarLearner:
     """A learner that saw one horizon (0 .. 0.2 s) from v0 to v1 [m/s] under `commands` (by
     default, one command of v0 since long before: a steady, uninformative one)."""
-    learner = _esc_learner()
+    learner = _learner()
     for t, u in commands or ((-5.0, v0),):
         learner.command(t, u)
     learner.observe(0.0, 0.0, v0)
@@ -1420,9 +1417,9 @@ def test_a_fit_is_sliced_for_the_interval_measured_only_below_half_a_period() ->
     sliced for the period; below half the period, for the interval."""
     from f110nav import Latency
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    told = _ESC
     for interval, cadence in ((0.0, 0.025), (0.0125, 0.025), (0.0124, 0.0124), (None, 0.025)):
-        learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+        learner = _learner(loop=told, latency=Latency(0.0, 0.08))
         _feed(learner, told, dead_time=0.08, told_dead_time=0.08)
         learner.step(full=False, interval=interval)
         assert learner._fit is not None and learner._fit_cadence == cadence, interval
@@ -1443,12 +1440,11 @@ def test_a_full_fit_weighs_each_horizon_as_misses_judges_it(monkeypatch: pytest.
         problems.append((self, data))
 
     monkeypatch.setattr(learning._Problem, "__init__", keep)
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.1))
+    told = _ESC
+    learner = _learner(loop=told, latency=Latency(0.0, 0.1))
     learner.noise.time_std = 0.004
-    cruise = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
     for start in (0.0, 5.0, 10.0):
-        _feed(learner, told, dead_time=0.1, told_dead_time=0.1, start=start, levels=cruise, gain=0.97)
+        _feed(learner, told, dead_time=0.1, told_dead_time=0.1, start=start, levels=_CRUISE_LEVELS, gain=0.97)
     _fit(learner, full=True)
     problem, data = problems[-1]
     newest = np.array(learner._data)[-learning._FIT_HORIZONS :]
@@ -1476,7 +1472,7 @@ def test_a_fit_before_any_braking_keeps_the_told_braking_constant(full: bool) ->
     from f110nav import Latency
     from f110nav.core.odometry_noise import OdometryNoise
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    told = _ESC
     car = FirstOrder(0.20, 0.30, 6.0, max_command=8.0)  # brakes three times slower: not seen
     learner = learning.CarLearner(told, Latency(0.0, 0.08), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
     _feed(learner, car, dead_time=0.08, told_dead_time=0.08, levels=((0.3, 0.0), (1.5, 1.0), (5.0, 1.5)))
@@ -1495,7 +1491,7 @@ def _problem_of_a_manoeuvre(
     """A learner fed one manoeuvre of a car 25 % slower than told, and the problem of its fit."""
     from f110nav import Latency
 
-    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
+    learner = _learner(loop=told, latency=Latency(0.0, 0.08))
     _feed(learner, FirstOrder(0.2, 0.12, 6.0, max_command=8.0), dead_time=0.1, told_dead_time=0.08, levels=levels)
     data = np.array(learner._data)
     noise = np.ones(len(data))
@@ -1510,7 +1506,7 @@ def test_a_family_member_scores_as_the_loop_it_stands_for() -> None:
     scalar score of the loop `_as_loop` makes of it, plus the prior: the same horizons pushed
     through the same commands (clamped alike to the car's 8 m/s), braking constants clipped
     alike (0.8 ms .. 3 s)."""
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    told = _ESC
     beyond = ((0.3, 0.0), (1.5, 9.0), (3.0, 0.0), (4.0, -9.0), (5.0, 0.0))  # commands past the 8 m/s clamp
     at_once = ((1.0, 1.0), (2.0, 0.0), (5.0, 0.0))  # moving under the first command recorded
     for levels in (_MANOEUVRE, beyond, at_once):
@@ -1538,7 +1534,7 @@ def _scores_alike(told: FirstOrder, levels: tuple[tuple[float, float], ...]) -> 
 def test_the_prior_costs_one_unit_per_standard_deviation_squared() -> None:
     """With no horizons a candidate's score is its prior alone: zero at the told model, one
     for each parameter one standard deviation off, four at two."""
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    told = _ESC
     learner, _ = _problem_of_a_manoeuvre(told)
     empty = learning._Problem(
         np.zeros((0, 8)),
@@ -1565,7 +1561,7 @@ def test_a_slice_of_a_score_is_the_work_it_was_given() -> None:
     then)."""
     import math
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
+    told = _ESC
     _, problem = _problem_of_a_manoeuvre(told)
     n, segments = len(problem.t0), problem.segments
 
@@ -1592,7 +1588,7 @@ def test_a_slice_of_a_score_is_the_work_it_was_given() -> None:
 
 def test_a_command_is_recorded_once_and_a_reversal_always() -> None:
     """The same command again (to the last bits) adds no entry; its opposite is a new one."""
-    learner = _esc_learner()
+    learner = _learner()
     learner.command(0.0, 2.0)
     learner.command(0.1, 2.0)
     learner.command(0.2, -2.0)
@@ -1605,11 +1601,10 @@ def test_the_learner_keeps_the_newest_240_horizons_and_40_cruises() -> None:
     fit's work stay bounded."""
     from f110nav import Latency
 
-    told = FirstOrder(0.15, 0.10, 6.0, max_command=8.0)
-    learner = _esc_learner(loop=told, latency=Latency(0.0, 0.08))
-    cruise = ((0.3, 0.0), (3.0, 1.5), (3.6, 0.0), (4.2, -0.8), (5.0, 0.0))
+    told = _ESC
+    learner = _learner(loop=told, latency=Latency(0.0, 0.08))
     for k in range(8):
-        _feed(learner, told, dead_time=0.08, told_dead_time=0.08, start=5.0 * k, levels=cruise)
+        _feed(learner, told, dead_time=0.08, told_dead_time=0.08, start=5.0 * k, levels=_CRUISE_LEVELS)
     assert len(learner._data) == learning._WINDOW == 240 and len(learner._cruise) == learning._CRUISE == 40
     assert learner._data[0][0] > 5.0 and learner._cruise[0][0] > 5.0
 
@@ -1622,7 +1617,7 @@ def test_a_surprise_allows_three_percent_of_the_speeds_change() -> None:
     import math
 
     told = FirstOrder(0.15, 0.10, 50.0, max_command=8.0)
-    learner = _esc_learner(loop=told)
+    learner = _learner(loop=told)
     learner.command(-5.0, 1.0)
     learner.command(0.0, 2.5)
     v1 = 2.5 - 1.5 * math.exp(-0.2 / 0.15) - 0.33
