@@ -3,6 +3,7 @@ a slice is a bounded share of the work (a whole batch took 25-50 ms per call at 
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import replace
 from typing import Any
@@ -359,6 +360,63 @@ def test_a_learned_model_leads_fully_only_once_two_fits_agree_on_it(distance: fl
     assert learner is not None and learner.active and learner.confirmed  # it did learn the car
 
 
+def _esc_drive_leads(dead_scale: float, distance: float) -> list[tuple[int, bool, float, str]]:
+    """Drive the ESC car (dead time x `dead_scale` of the told 85 + 85 ms) `distance` at 3 m/s,
+    40 Hz: per control tick (horizons fitted on, full lead?, target speed [m/s], phase)."""
+    from f110nav import Latency
+    from f110nav.sim import run_drive
+
+    loop = FirstOrder(tau_up=0.15, tau_down=0.10, saturation=6.0)
+    car = exact_ut().with_changes(speed_loop=loop, latency=Latency(0.085 * dead_scale, 0.085 * dead_scale))
+    limits = MotionLimits(3.0, 4.0, 4.0)
+    nav = Navigation(limits, Latency(0.085, 0.085), 40.0, speed_loop=loop.with_max_command(8.0), adapt=True)
+    ticks: list[tuple[int, bool, float, str]] = []
+    leads: list[bool] = []  # what the command of this tick was led through: the model in use?
+    lead_loop = nav._lead_loop
+
+    def spy() -> Any:
+        lead = lead_loop()
+        leads.append(lead is nav._loop)
+        return lead
+
+    nav._lead_loop = spy  # type: ignore[method-assign]
+
+    def watch(_t: float, controller: object) -> None:
+        assert isinstance(controller, Navigation) and controller._learner is not None
+        status = controller.status
+        full = leads[-1] if leads else False
+        leads.clear()
+        ticks.append((controller._learner._fitted_on, full, status.target_speed, status.phase.value))
+
+    result = run_drive(nav, car, distance=distance, limits=limits, control_rate=40.0, on_tick=watch)
+    assert result.completed and abs(result.final_error_m) < 1e-3
+    return ticks
+
+
+def test_the_told_model_leads_fully_once_one_fit_confirms_it() -> None:
+    """The ESC car told the truth (2 m at 3 m/s, 40 Hz): the first fit's six horizons confirm
+    the told model (nothing of it was fitted to them), and the next command leads fully. It
+    waited for twelve: 0.15 s more at a third of the lead, 3 periods of the first goal."""
+    ticks = _esc_drive_leads(1.0, 2.0)
+    first = next(k for k, (n, *_rest) in enumerate(ticks) if n >= 6)  # the tick the fit ended on
+    assert ticks[first][0] < 12
+    assert ticks[first + 1][1] and ticks[first + 1][3] == "accelerate"
+    assert not any(full for _n, full, _v, _p in ticks[: first + 1])
+
+
+def test_a_refit_that_moves_only_a_saturation_above_the_limits_keeps_the_full_lead() -> None:
+    """The ESC car with its dead time 30 % shorter than told (5 m at 3 m/s, 40 Hz): the fits
+    put the loop's saturation at 9.95, then 6.7 m/s^2 (true 6), both above the 4 m/s^2 limit
+    where they never bind. Counted as a disagreement, the refit unconfirmed the model and the
+    car went back to a third of the lead for 0.5 s (14 periods late); once the lead is full
+    it now stays full until the planned speed reaches the speed limit."""
+    ticks = _esc_drive_leads(0.7, 5.0)
+    speeding = [(n, full) for n, full, v, phase in ticks if phase == "accelerate" and v < 2.999]
+    first = next(k for k, (_n, full) in enumerate(speeding) if full)
+    assert all(full for _n, full in speeding[first:])
+    assert speeding[-1][0] > speeding[first][0]  # a refit came in between
+
+
 def test_a_jump_of_raw_odometry_is_not_learned_as_motion() -> None:
     """Raw odometry (no estimator to re-anchor) jumps 1 m forward mid-drive: the horizons that
     span the jump are no motion of the car. Fitted, they made a loop of 1.5 ms 'explain' 2e4 x
@@ -460,7 +518,6 @@ def test_the_learned_model_reports_what_was_fitted_and_how_well() -> None:
     """Before any fit: nothing learned, no confidence. After a drive on an ESC car told
     exactly but for its odometry, which reads 3 % short: the dead time and the loop as told,
     the odometry's gain apart from the loop, and a confidence that is 1 / the fit's score."""
-    import math
 
     from f110nav import Latency
     from f110nav.sim import OdometryErrors
@@ -801,7 +858,6 @@ def test_parameters_become_a_clean_loop() -> None:
     """`_as_loop`: lags both below 4 ms are a rate limit at the saturation; a gain from rest
     counts only below 0.7, an odometry gain only beyond 0.3 % from 1; the braking constant is
     the speeding-up one times the ratio, within 0.8 ms and 3 s."""
-    import math
 
     from f110nav.core.speed_loop import RateLimited, Scaled
 
@@ -836,6 +892,24 @@ def test_parameters_become_a_clean_loop() -> None:
     assert math.isclose(loop(0.15, gain=1.0031).gain, 1.0031)
 
 
+def test_saturations_above_the_limits_agree_whatever_they_are() -> None:
+    """`_agree` with the controller's larger limit: saturations above it never bind, so they
+    agree at any distance; at or below it they must be within 10 % as before (log 9.95 / 6.7
+    m/s^2 is 0.40, the refit that had sent an ESC drive back to a third of the lead)."""
+    a, b = np.zeros(6), np.zeros(6)
+    a[3], b[3] = math.log(9.95), math.log(6.7)
+    assert not learning._agree(a, b)
+    assert learning._agree(a, b, rate_cap=4.0)
+    assert learning._agree(a, b, rate_cap=6.7)
+    assert learning._agree(a, b, rate_cap=7.2)  # 9.95 counts as 7.2: 7 % from 6.7
+    assert not learning._agree(a, b, rate_cap=8.0)  # ... as 8.0: 18 % from 6.7
+    b[3] = math.log(6.0)
+    c = b.copy()
+    c[3] = math.log(6.0 * math.exp(0.101))
+    assert not learning._agree(b, c, rate_cap=20.0)  # both below the cap: 10 % as without it
+    assert learning._agree(b, c, rate_cap=6.0)
+
+
 def test_two_fits_agree_within_5_ms_10_percent_and_1_percent() -> None:
     """`_agree`: the dead times within 5 ms, each of the loop's four log parameters within 0.1,
     the odometry's log gain within 0.01 (both ends inside)."""
@@ -854,7 +928,6 @@ def test_the_prior_is_the_told_model_and_how_far_it_may_be_off() -> None:
     """`_prior`: a first-order loop's own constants (lag known to a factor e^0.5); a rate limit
     or an ideal loop as a lag of 1 ms known only to e^3, saturating at the rate (at most 60);
     the dead time known to 30 % of the told one, at least a period; an odometry gain as told."""
-    import math
 
     from f110nav import Latency
     from f110nav.core.speed_loop import Ideal, RateLimited, Scaled
@@ -874,7 +947,6 @@ def test_the_prior_is_the_told_model_and_how_far_it_may_be_off() -> None:
 def test_the_other_kinds_of_loop_near_the_told_one() -> None:
     """`_kinds`: a rate limit (1 ms, braking alike) and lags of 50, 150 and 300 ms keeping the
     told braking proportion; every other parameter as the centre, which stays as it was."""
-    import math
 
     centre = np.array([0.01, math.log(0.15), math.log(0.5), math.log(6.0), math.log(0.3), math.log(0.97)])
     kept = centre.copy()
@@ -890,7 +962,6 @@ def test_the_learners_bounds_follow_the_told_dead_time_and_period() -> None:
     """The dead-time offset may go 60 % of the told dead time either way, at least two periods,
     never below no dead time at all (5 ms spare); a horizon is the dead time and a period, at
     least two periods and 50 ms; the told model sits inside the bounds."""
-    import math
 
     from f110nav import Latency
     from f110nav.core.speed_loop import RateLimited
@@ -918,7 +989,6 @@ def test_the_learners_bounds_follow_the_told_dead_time_and_period() -> None:
 def test_candidates_are_bounded_and_brake_as_pinned() -> None:
     """`_bound`: with a braking pin every candidate's braking constant is the pinned one (its
     ratio follows its own speeding-up constant); every parameter is clipped into the bounds."""
-    import math
 
     learner = _learner()
     p = np.array([[0.5, math.log(0.2), 0.0, math.log(6.0), 0.0, 0.0], [0.0, math.log(0.05), 9.0, 0.0, 0.0, 0.0]])
@@ -939,7 +1009,6 @@ def test_braking_is_pinned_to_the_told_constant_until_three_horizons_show_it() -
     """`_braking_pin`: a told first-order loop pins braking to its own constant until the data
     hold three horizons slowing by more than 5 cm/s + 10 % of their speed (either direction);
     a told rate limit pins nothing, and neither does an empty window."""
-    import math
 
     from f110nav.core.speed_loop import RateLimited, Scaled
 
@@ -964,7 +1033,6 @@ def test_a_horizon_is_informative_only_if_a_command_could_change_the_speed_visib
     """`_informative`: the commands in effect over the horizon (the one at its start
     included) must differ from its start speed, or among themselves, by more than three sigma
     of the speed noise and 1 % of the speed; no command yet: nothing to learn."""
-    import math
 
     learner = _learner()
     visible = 3.0 * math.sqrt(learner.noise.speed_var(2.0)) + 0.02
@@ -1007,22 +1075,28 @@ def test_the_noise_the_data_show_and_a_horizons_miss_variance() -> None:
 
 
 def test_what_the_controller_reads_of_the_learner() -> None:
-    """`confirmed` needs a score of at most 4 on at least 12 horizons (a learned model also
-    two fits that agree); `offset` is the learned dead-time offset while active, else 0;
-    `loop()` is the told loop until then, and the learned one cached while it stands."""
+    """`confirmed` needs a score of at most 4: the told model's on at least 6 horizons (one
+    fit's), a learned one's on at least 12 and two fits that agree; `offset` is the learned
+    dead-time offset while active, else 0; `loop()` is the told loop until then, and the
+    learned one cached while it stands."""
     learner = _learner()
     assert not learner.confirmed and learner.offset == 0.0 and learner.loop() is learner.told_loop
-    learner._fitted_on, learner._score_told = 12, 4.0
+    learner._fitted_on, learner._score_told = 6, 4.0
     assert learner.confirmed
     learner._score_told = 4.01
     assert not learner.confirmed
-    learner._score_told, learner._fitted_on = 1.0, 11
+    learner._score_told, learner._fitted_on = 1.0, 5
     assert not learner.confirmed
-    learner._fitted_on = 12
+    learner._fitted_on = 11
     learner._active, learner._score_learned, learner._best = True, 1.0, learner._told.copy()
     learner._best[0] = 0.02
-    assert not learner.confirmed and learner.offset == pytest.approx(0.02)
     learner._settled = True
+    assert not learner.confirmed and learner.offset == pytest.approx(0.02)  # 11 horizons
+    learner._fitted_on, learner._settled = 12, False
+    assert not learner.confirmed
+    learner._score_learned, learner._settled = 4.01, True
+    assert not learner.confirmed
+    learner._score_learned = 4.0
     assert learner.confirmed
     first = learner.loop()
     assert learner.loop() is first and first == _ESC
@@ -1098,7 +1172,6 @@ def test_a_horizon_starts_only_under_commands_the_learner_sent() -> None:
 def test_a_horizon_the_model_misses_by_far_calls_for_a_refit_now() -> None:
     """A horizon the model in use misses by more than 16 x the noise makes the quick refit due
     at once (20 new horizons' worth), unless a fit is under way; one it explains counts once."""
-    import math
 
     told = _ESC
     times = [0.025 * k for k in range(9)]
@@ -1282,7 +1355,6 @@ def test_misses_is_the_mean_squared_speed_miss_in_noise_units() -> None:
     """`misses` over the newest horizons: each horizon's speed predicted from its start
     through the commands (at the learned dead-time offset), missed by (v_pred - v)^2 over its
     variance, averaged, over the noise share."""
-    import math
 
     told = _ESC
     learner = _learner(loop=told)
@@ -1467,7 +1539,6 @@ def test_a_fit_before_any_braking_keeps_the_told_braking_constant(full: bool) ->
     refinement's, brakes with the told constant, so the fit's braking constant is the told
     one to the last bits while its speeding-up constant follows the car (a loop 33 % slower).
     A quick fit moves neither the gain from rest nor the odometry's gain."""
-    import math
 
     from f110nav import Latency
     from f110nav.core.odometry_noise import OdometryNoise
@@ -1514,7 +1585,6 @@ def test_a_family_member_scores_as_the_loop_it_stands_for() -> None:
 
 
 def _scores_alike(told: FirstOrder, levels: tuple[tuple[float, float], ...]) -> None:
-    import math
 
     learner, problem = _problem_of_a_manoeuvre(told, levels)
     ln = math.log
@@ -1559,7 +1629,6 @@ def test_a_slice_of_a_score_is_the_work_it_was_given() -> None:
     unsliced (infinite units) never; a vector score after each `units` / (candidates x
     horizons + 800) segments (at least one), and once at the end of the batch (unsliced: only
     then)."""
-    import math
 
     told = _ESC
     _, problem = _problem_of_a_manoeuvre(told)
@@ -1614,7 +1683,6 @@ def test_a_surprise_allows_three_percent_of_the_speeds_change() -> None:
     over the horizon, not of the speeds: from 1 m/s a step to 2.5 m/s the told loop puts at
     2.105 m/s after 0.2 s, and 0.33 m/s short of that is a surprise (35 x the variance; it would
     be 11.5 x with 3 % of the speeds' sum)."""
-    import math
 
     told = FirstOrder(0.15, 0.10, 50.0, max_command=8.0)
     learner = _learner(loop=told)

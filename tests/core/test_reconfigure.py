@@ -143,6 +143,7 @@ def _held(nav: Navigation) -> dict[str, Any]:
         "command_timeout": nav.command_timeout, "plan": nav._plan, "jump threshold": nav._jump_threshold,
         "history horizon": nav._history._horizon, "offset": nav._offset,
         "learner": None if learner is None else (learner.told_loop, learner.told_latency, learner.period),
+        "learner's rate cap": None if learner is None else learner.rate_cap,
         "estimator": None if estimator is None else (estimator.config, estimator._loop, estimator.jump_threshold),
     }  # fmt: skip
 
@@ -159,6 +160,7 @@ _TOLD = {"latency": Latency(0.02, 0.03), "speed_loop": RateLimited(9.0), "contro
         {"latency": Latency(0.05, 0.03)},
         {"speed_loop": RateLimited(6.0)},
         {"limits": replace(LIMITS, max_speed=3.0)},
+        {"limits": replace(LIMITS, max_decel=6.5)},
         {"control_rate": 25.0},
         {"tolerance": 0.004},
         {"odom_timeout": 0.4},

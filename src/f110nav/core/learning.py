@@ -171,11 +171,16 @@ class CarLearner:
     """Online fit of the dead-time offset and speed loop (see the module docstring).
 
     loop, latency: what the controller was told; period [s]: the control period; noise: the
-    odometry's noise (shared with the estimator: measured at rest).
+    odometry's noise (shared with the estimator: measured at rest); rate_cap [m/s^2]: the
+    fastest speed change the controller asks of the car (its larger limit; the controller
+    keeps it current): a saturation above it never binds, so fits that differ only there agree.
     """
 
-    def __init__(self, loop: SpeedLoop, latency: Latency, period: float, *, noise: OdometryNoise) -> None:
+    def __init__(
+        self, loop: SpeedLoop, latency: Latency, period: float, *, noise: OdometryNoise, rate_cap: float = math.inf
+    ) -> None:
         self.told_loop = loop
+        self.rate_cap = rate_cap
         self.told_latency = latency
         self.period = period
         self.noise = noise
@@ -222,12 +227,20 @@ class CarLearner:
         against each other: on 12 horizons an ESC car whose dead time was told 30 % long was
         fitted a loop 40 % slower than it is, explaining the data to 1.2x the noise; led fully
         through it, the car accelerated 5 % past the limit. The next fit moved it by 25 %."""
-        score = self._score_learned if self._active else self._score_told
-        return self._explains(score) and (self._settled or not self._active)
+        if not self._active:
+            return self._told_explains()
+        return self._explains(self._score_learned) and self._settled
 
     def _explains(self, score: float) -> bool:
-        """Does a model of this fit score explain the car to near its noise, on enough data?"""
+        """Does a fitted model of this score explain the car to near its noise, on enough data?"""
         return score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
+
+    def _told_explains(self) -> bool:
+        """Does the told model explain the car to near its noise? It has nothing fitted to the
+        data, so one fit's horizons test it (a learned model needs twice as many and a second
+        fit): on the ESC car told the truth, waiting for 12 horizons at 40 Hz cost the first
+        goal 3 periods of a third of the lead."""
+        return self._score_told <= _CONFIRMED and self._fitted_on >= _MIN_HORIZONS
 
     @property
     def offset(self) -> float:
@@ -257,7 +270,7 @@ class CarLearner:
         does not switch for). The told model, in use while a fit is not adopted, is confirmed
         by its own score; an older fit, by nothing.
         """
-        told_confirmed = in_use is self.told_loop and self._explains(self._score_told)
+        told_confirmed = in_use is self.told_loop and self._told_explains()
         if known or (self.confirmed if current else told_confirmed):
             return in_use
         cached = self._lead_cache
@@ -563,7 +576,7 @@ class CarLearner:
         elif self._active and best_cost >= current_cost:
             self._settled = True  # the new data found nothing better than what is in use
             return  # data that tell the models apart no better than before: keep what is in use
-        self._settled = _agree(self._best, best)
+        self._settled = _agree(self._best, best, self.rate_cap)
         self._best = best
         self._score_told = told_cost / n
         self._score_learned = best_cost / n
@@ -640,10 +653,16 @@ def _cruise_gain(steady: Array, commands: Array, offset: float) -> float | None:
     return float(np.clip(np.median(ratio), math.exp(_GAIN[0]), math.exp(_GAIN[1])))
 
 
-def _agree(a: Array, b: Array) -> bool:
+def _agree(a: Array, b: Array, rate_cap: float = math.inf) -> bool:
     """Do two fits' parameters give the same car (dead times within 5 ms, the loop's constants,
-    saturation and rest gain within 10 %, the odometry gains within 1 %)?"""
+    saturation and rest gain within 10 %, the odometry gains within 1 %)? Saturations compare
+    only up to `rate_cap` [m/s^2], the fastest change the controller asks for: above it they
+    never bind. (An ESC car accelerating at a third of the lead shows little of its saturation:
+    the fits put it at 9.95, then 6.7 m/s^2, both above a 4 m/s^2 limit; unconfirmed for that,
+    the drive went back to the slow lead for 0.5 s, 14 periods late.)"""
     d = np.abs(a - b)
+    cap = math.log(rate_cap) if rate_cap > 0.0 else -math.inf
+    d[3] = abs(min(a[3], cap) - min(b[3], cap))
     return bool(d[0] <= 0.005 and np.all(d[1:5] <= 0.1) and d[5] <= 0.01)
 
 

@@ -217,7 +217,7 @@ class Navigation:
         self._plan = StepPlan.build(limits, loop, self.period)
         # Raw odometry is taken at face value; its noise still weighs the learner's evidence.
         self._noise = odometry_noise(estimator if estimator is not None else _RAW_NOISE)
-        self._learner = CarLearner(loop, latency, self.period, noise=self._noise) if adapt else None
+        self._learner = self._new_learner(loop, latency) if adapt else None
         # What the learner is to see, in order: odometry (time [s], position [m], speed [m/s])
         # and commands (effect time [s], velocity [m/s], nan), handed over in `learn()`, off
         # the command's path.
@@ -363,11 +363,13 @@ class Navigation:
         if told_changed:
             self.latency, self.speed_loop, self._loop, self._offset = latency, loop, loop, 0.0
             if self._learner is not None:
-                self._learner = CarLearner(loop, latency, self.period, noise=self._noise)
+                self._learner = self._new_learner(loop, latency)
                 self._unobserved.clear()  # measured under the old dead time
             self._rest.clear()  # its times were measurement times under the old dead time
         if self._estimator is not None and renew:
             self._estimator = self._new_estimator()  # from the next message, with the new model
+        if self._learner is not None:
+            self._learner.rate_cap = max(limits.max_accel, limits.max_decel)
         self._plan = StepPlan.build(limits, self._loop, self.period)
 
     def update_odometry(
@@ -683,6 +685,10 @@ class Navigation:
         if self._estimator is not None:
             self._estimator = self._new_estimator(keep_clock=True)
         return True
+
+    def _new_learner(self, loop: SpeedLoop, latency: Latency) -> CarLearner:
+        rate_cap = max(self.limits.max_accel, self.limits.max_decel)
+        return CarLearner(loop, latency, self.period, noise=self._noise, rate_cap=rate_cap)
 
     def _unsure_model(self) -> bool:
         """Is the model in use a learned one, not yet confirmed by the data?"""
