@@ -659,9 +659,9 @@ def _agree(a: Array, b: Array, rate_cap: float = math.inf) -> bool:
     only up to `rate_cap` [m/s^2], the fastest change the controller asks for: above it they
     never bind. (An ESC car accelerating at a third of the lead shows little of its saturation:
     the fits put it at 9.95, then 6.7 m/s^2, both above a 4 m/s^2 limit; unconfirmed for that,
-    the drive went back to the slow lead for 0.5 s, 14 periods late.)"""
+    the drive went back to the slow lead for 0.5 s: 3 of its 14 periods late.)"""
     d = np.abs(a - b)
-    cap = math.log(rate_cap) if rate_cap > 0.0 else -math.inf
+    cap = math.log(rate_cap)  # the limits are positive
     d[3] = abs(min(a[3], cap) - min(b[3], cap))
     return bool(d[0] <= 0.005 and np.all(d[1:5] <= 0.1) and d[5] <= 0.01)
 
