@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import f110nav.core.learning as learning
 from f110nav import MotionLimits, Navigation
-from f110nav.core.speed_loop import FirstOrder
+from f110nav.core.speed_loop import FirstOrder, RateLimited, SpeedLoop
 from tests.helpers import exact_ut
 
 LIMITS = MotionLimits(1.0, 4.0, 4.0)
@@ -784,6 +784,38 @@ def test_a_speeding_up_command_leads_through_the_model_in_use() -> None:
     results = run_goals(nav, car, goals=[(5.0, 0.0), (-5.0, 0.0)], limits=limits, control_rate=20.0, seed=79260)
     for result in results:
         assert result.completed and result.max_speed_mps <= 3.0 * 1.001
+
+
+@pytest.mark.parametrize(
+    ("told", "car", "dead_time"),
+    [
+        (RateLimited(9.0).with_max_command(8.0), FirstOrder(0.2053, 0.0474, 9.51, max_command=8.0), 0.0),
+        (FirstOrder(0.15, 0.09, 6.0, max_command=8.0), FirstOrder(0.30, 0.05, 6.0, max_command=8.0), 0.12),
+    ],
+    ids=["first-order told rate-limited", "2x slower up, 2x quicker braking"],
+)
+def test_a_full_fit_finds_a_car_whose_speed_and_braking_are_both_off(
+    told: SpeedLoop, car: FirstOrder, dead_time: float
+) -> None:
+    """Told a rate limit, the car is the first-order loop of the UT row `loop kind: car
+    first_order`; or told a loop 2x quicker speeding up and 2x slower braking than the car.
+    Searched one parameter at a time, the full fit ended at 0.15 / 0.077 s (12x the noise)
+    and 0.22 / 0.067 s (6.6x); it now finds both constants and the dead time and explains the
+    noise-free manoeuvre to within the noise."""
+    from f110nav import Latency
+    from f110nav.core.odometry_noise import OdometryNoise
+
+    told_dead = 0.0 if dead_time == 0.0 else 0.08
+    learner = learning.CarLearner(told, Latency(0.0, told_dead), 0.025, noise=OdometryNoise(0.001, 0.01, 0.001))
+    _feed(learner, car, dead_time=dead_time, told_dead_time=told_dead)
+    _fit(learner, full=True)
+    model = learner.model()
+    fitted = model.speed_loop
+    assert learner.active and isinstance(fitted, FirstOrder)
+    assert model.dead_time == pytest.approx(dead_time, abs=0.001)
+    assert fitted.tau_up == pytest.approx(car.tau_up, rel=0.04)
+    assert fitted.tau_down == pytest.approx(car.tau_down, rel=0.08)
+    assert model.score_learned <= learning._CONFIRMED
 
 
 def test_one_full_fit_reads_the_odometry_gain_off_a_cruise() -> None:

@@ -527,40 +527,55 @@ class CarLearner:
         # Refinement: each parameter up and down by its step, a half and a quarter of it, the
         # steps quartering each round (the quick fit refines the dead time and the loop's
         # speed only: both constants and the rate together).
-        steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.5, 0.3, 0.7, 0.02])
         moves = [k for k in (range(_N) if full else (0, 1, 2, 3)) if k != 2 or pin is None]
         if int(np.count_nonzero(steady)) < _MIN_HORIZONS and 5 in moves:
             moves.remove(5)
-        for _ in range(4 if full else 3):
-            trial = []
-            for k in moves:
-                for size in (1.0, 0.5, 0.25, -0.25, -0.5, -1.0):
-                    p = best.copy()
-                    p[k] += size * steps[k]
-                    if k == 1 and not full:
-                        p[3] -= size * steps[k]
-                    trial.append(p)
-            # The dead time trades against the loop's speed (a later, quicker response looks
-            # alike): moves along that valley, which one parameter at a time cannot follow.
-            for k in (1, 3):
-                for sign in (1.0, -1.0):
+
+        def refine(best: Array, best_cost: float) -> Generator[None, None, tuple[Array, float]]:
+            steps = np.array([float(offsets[1] - offsets[0]), 0.3, 0.5, 0.3, 0.7, 0.02])
+            for _ in range(4 if full else 3):
+                trial = []
+                for k in moves:
                     for size in (1.0, 0.5, 0.25, -0.25, -0.5, -1.0):
                         p = best.copy()
-                        p[0] += size * steps[0]
-                        p[k] += sign * size * steps[k]
+                        p[k] += size * steps[k]
+                        if k == 1 and not full:
+                            p[3] -= size * steps[k]
                         trial.append(p)
-            trials = self._bound(np.array(trial), pin)
-            if math.isfinite(units):  # fast rates: the trials in slices
-                trial_costs = np.empty(len(trials))
-                for j in range(0, len(trials), batch):
-                    trial_costs[j : j + batch] = yield from problem.sliced_cost(trials[j : j + batch], units)
-            else:  # slow rates: every trial and the round in one step, as before slicing
-                trial_costs = problem.cost(trials)
-            i = int(np.argmin(trial_costs))
-            if trial_costs[i] < best_cost:
-                best, best_cost = trials[i].copy(), float(trial_costs[i])
-            steps *= 0.25
-            yield
+                # The dead time trades against the loop's speed (a later, quicker response looks
+                # alike): moves along that valley, which one parameter at a time cannot follow.
+                for k in (1, 3):
+                    for sign in (1.0, -1.0):
+                        for size in (1.0, 0.5, 0.25, -0.25, -0.5, -1.0):
+                            p = best.copy()
+                            p[0] += size * steps[0]
+                            p[k] += sign * size * steps[k]
+                            trial.append(p)
+                trials = self._bound(np.array(trial), pin)
+                if math.isfinite(units):  # fast rates: the trials in slices
+                    trial_costs = np.empty(len(trials))
+                    for j in range(0, len(trials), batch):
+                        trial_costs[j : j + batch] = yield from problem.sliced_cost(trials[j : j + batch], units)
+                else:  # slow rates: every trial and the round in one step, as before slicing
+                    trial_costs = problem.cost(trials)
+                i = int(np.argmin(trial_costs))
+                if trial_costs[i] < best_cost:
+                    best, best_cost = trials[i].copy(), float(trial_costs[i])
+                steps *= 0.25
+                yield
+            return best, best_cost
+
+        best, best_cost = yield from refine(best, best_cost)
+        if full and pin is None and best_cost > _CONFIRMED * len(data):
+            # Not explained: the loop's speed and its braking may both be off (see _paired).
+            paired = self._bound(np.array(_paired(centre, offsets)), pin)
+            costs = np.empty(len(paired))
+            for i in range(0, len(paired), batch):
+                costs[i : i + batch] = yield from problem.sliced_cost(paired[i : i + batch], units)
+            if float(costs.min()) < best_cost:
+                other, other_cost = yield from refine(paired[int(np.argmin(costs))].copy(), float(costs.min()))
+                if other_cost < best_cost:
+                    best, best_cost = other, other_cost
         n = len(data)
         current_cost = told_cost
         if self._active and math.isfinite(units):
@@ -689,6 +704,32 @@ def _prior(loop: SpeedLoop, latency: Latency, period: float) -> tuple[Array, Arr
     dead = max(_PRIOR_DEAD * latency.total, period)
     sd = np.array([dead, tau_sd, _PRIOR_RATIO, _PRIOR_SAT, _PRIOR_REST, _PRIOR_GAIN])
     return mean, sd
+
+
+def _paired(centre: Array, offsets: Array) -> list[Array]:
+    """Grid points where the loop's speed and its braking ratio are both off, for a full fit
+    the first grid and its refinement left unexplained: with one off at a time, a first-order
+    car told rate-limited (tau 0.205 s up, 0.047 s down) was fitted 0.15 / 0.077 s at 12x the
+    noise, and a car of 0.30 / 0.05 s told 0.15 / 0.09 s was fitted 0.22 / 0.067 s at 6.6x
+    (the refinement's steps do not reach a braking ratio 3.6x off from the nearest grid point).
+    Searched only then: searched always, the full fit took 19 calls instead of 10, and in the
+    robustness matrix second goals beyond 1 % limit excess went 31 -> 36."""
+    out = []
+    bases = []
+    for scale in (0.5, 0.7, 1.4, 2.0):
+        p = centre.copy()
+        p[1] += math.log(scale)
+        p[3] -= math.log(scale)
+        bases.append(p)
+    bases += [kind for kind in _kinds(centre) if kind[1] > math.log(_RL_TAU_S)]
+    for offset in offsets:
+        for base in bases:
+            for ratio in (0.25, 0.5, 2.0, 4.0):
+                p = base.copy()
+                p[0] = offset
+                p[2] += math.log(ratio)
+                out.append(p)
+    return out
 
 
 def _kinds(centre: Array) -> list[Array]:
