@@ -687,6 +687,8 @@ class Navigation:
         return True
 
     def _new_learner(self, loop: SpeedLoop, latency: Latency) -> CarLearner:
+        """A learner of the told car; its rate cap is the larger limit (a loop's saturation
+        above it never binds, so fits that differ only there agree)."""
         rate_cap = max(self.limits.max_accel, self.limits.max_decel)
         return CarLearner(loop, latency, self.period, noise=self._noise, rate_cap=rate_cap)
 
