@@ -228,19 +228,15 @@ class CarLearner:
         fitted a loop 40 % slower than it is, explaining the data to 1.2x the noise; led fully
         through it, the car accelerated 5 % past the limit. The next fit moved it by 25 %."""
         if not self._active:
-            return self._told_explains()
+            return self._explains(self._score_told, told=True)
         return self._explains(self._score_learned) and self._settled
 
-    def _explains(self, score: float) -> bool:
-        """Does a fitted model of this score explain the car to near its noise, on enough data?"""
-        return score <= _CONFIRMED and self._fitted_on >= 2 * _MIN_HORIZONS
-
-    def _told_explains(self) -> bool:
-        """Does the told model explain the car to near its noise? It has nothing fitted to the
-        data, so one fit's horizons test it (a learned model needs twice as many and a second
-        fit): on the ESC car told the truth, waiting for 12 horizons at 40 Hz cost the first
-        goal 3 periods of a third of the lead."""
-        return self._score_told <= _CONFIRMED and self._fitted_on >= _MIN_HORIZONS
+    def _explains(self, score: float, *, told: bool = False) -> bool:
+        """Does a model of this fit score explain the car to near its noise, on enough data? The
+        told model has nothing fitted to the data, so one fit's horizons test it; a fitted one
+        needs twice as many (on the ESC car told the truth, waiting for 12 horizons at 40 Hz
+        cost the first goal 3 periods of a third of the lead)."""
+        return score <= _CONFIRMED and self._fitted_on >= (_MIN_HORIZONS if told else 2 * _MIN_HORIZONS)
 
     @property
     def offset(self) -> float:
@@ -270,7 +266,7 @@ class CarLearner:
         does not switch for). The told model, in use while a fit is not adopted, is confirmed
         by its own score; an older fit, by nothing.
         """
-        told_confirmed = in_use is self.told_loop and self._told_explains()
+        told_confirmed = in_use is self.told_loop and self._explains(self._score_told, told=True)
         if known or (self.confirmed if current else told_confirmed):
             return in_use
         cached = self._lead_cache
@@ -504,19 +500,12 @@ class CarLearner:
         grid = []
         for offset in offsets:
             for scale in (0.5, 0.7, 1.0, 1.4, 2.0) if full else (1.0,):
-                p = centre.copy()
-                p[0] = offset
-                p[1] += math.log(scale)
-                p[3] -= math.log(scale)
-                grid.append(p)
+                grid.append(_moved(centre, offset, scale=scale))
             for kind in _kinds(centre):
                 kind[0] = offset
                 grid.append(kind)
             for ratio in (0.25, 0.5, 2.0, 4.0, 8.0) if pin is None else ():  # braking faster or slower
-                p = centre.copy()
-                p[0] = offset
-                p[2] += math.log(ratio)
-                grid.append(p)
+                grid.append(_moved(centre, offset, ratio=ratio))
         grid.append(in_use.copy())  # what is in use competes too: a fit never makes it worse
         candidates = self._bound(np.array(grid), pin)
         costs = np.empty(len(candidates))
@@ -714,22 +703,23 @@ def _paired(centre: Array, offsets: Array) -> list[Array]:
     (the refinement's steps do not reach a braking ratio 3.6x off from the nearest grid point).
     Searched only then: searched always, the full fit took 19 calls instead of 10, and in the
     robustness matrix second goals beyond 1 % limit excess went 31 -> 36."""
-    out = []
-    bases = []
-    for scale in (0.5, 0.7, 1.4, 2.0):
-        p = centre.copy()
+    bases = [_moved(centre, centre[0], scale=scale) for scale in (0.5, 0.7, 1.4, 2.0)]
+    bases += [kind for kind in _kinds(centre) if kind[1] > math.log(_RL_TAU_S)]
+    ratios = (0.25, 0.5, 2.0, 4.0)
+    return [_moved(base, offset, ratio=ratio) for offset in offsets for base in bases for ratio in ratios]
+
+
+def _moved(centre: Array, offset: float, *, scale: float = 1.0, ratio: float = 1.0) -> Array:
+    """`centre` at this dead-time offset [s], its loop `scale` x as slow (the saturation / scale)
+    and its braking `ratio` x the constant speeding up, relative to `centre`'s."""
+    p = centre.copy()
+    p[0] = offset
+    if scale != 1.0:
         p[1] += math.log(scale)
         p[3] -= math.log(scale)
-        bases.append(p)
-    bases += [kind for kind in _kinds(centre) if kind[1] > math.log(_RL_TAU_S)]
-    for offset in offsets:
-        for base in bases:
-            for ratio in (0.25, 0.5, 2.0, 4.0):
-                p = base.copy()
-                p[0] = offset
-                p[2] += math.log(ratio)
-                out.append(p)
-    return out
+    if ratio != 1.0:
+        p[2] += math.log(ratio)
+    return p
 
 
 def _kinds(centre: Array) -> list[Array]:
